@@ -1,0 +1,1 @@
+mode: single_scan

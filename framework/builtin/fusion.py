@@ -1,0 +1,77 @@
+"""Fuser ``network_override``: merge network scores with propagated labels.
+
+1. Overlapping point sets fuse by per-class maximum (a point may sit in
+   several densified clusters).
+2. ``rule="override"`` (the paper): the network label replaces the propagated
+   one on every current point a set covers, since the network is the more
+   reliable of the two.
+   ``rule="confidence"`` (the 2023 code): the network wins where its score
+   exceeds ``override_threshold`` or the propagated confidence; else the
+   propagated label stays.
+3. Points neither propagated nor covered keep -1, which the metrics count as errors.
+"""
+
+from __future__ import annotations
+
+from typing import Tuple
+
+import numpy as np
+
+from labelprop.errors import ConfigError
+from labelprop.registry import register
+from labelprop.stages import Fuser
+from labelprop.types import FusedLabels, PointSetBatch, Propagation, SegmentationScores
+
+
+def max_scores_per_point(
+    num_points: int, index: np.ndarray, scores: np.ndarray
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Per-class maximum of ``scores`` ``(P, C)`` grouped by ``index`` ``(P,)`` in ``[0, num_points)``.
+
+    Returns ``(covered (K,) int64 point ids, fused (K, C) float32)``. Vectorised:
+    one sort and one ``np.maximum.reduceat``.
+    """
+    if len(index) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, scores.shape[1] if scores.ndim == 2 else 0), np.float32)
+    order = np.argsort(index, kind="stable")
+    sorted_index = index[order]
+    starts = np.flatnonzero(np.r_[True, sorted_index[1:] != sorted_index[:-1]])
+    fused = np.maximum.reduceat(scores[order], starts, axis=0)
+    return sorted_index[starts], fused.astype(np.float32, copy=False)
+
+
+@register("fuser", "network_override")
+class NetworkOverrideFuser(Fuser):
+    """Args:
+    rule: ``override`` (paper) or ``confidence`` (2023 code).
+    override_threshold: with ``confidence``, network scores above it always win (0.3 in the 2023 SK config).
+    """
+
+    def __init__(self, rule: str = "override", override_threshold: float = 0.3) -> None:
+        if rule not in ("override", "confidence"):
+            raise ConfigError(f"fuser.rule={rule!r}: choose 'override' or 'confidence'")
+        self.rule = rule
+        self.override_threshold = float(override_threshold)
+
+    def fuse(
+        self, num_points: int, propagation: Propagation, batch: PointSetBatch, scores: SegmentationScores
+    ) -> FusedLabels:
+        labels = propagation.labels.copy()
+        confidences = propagation.confidences.copy()
+        source = np.where(labels >= 0, FusedLabels.SOURCE_PROPAGATION, FusedLabels.SOURCE_NONE).astype(np.int8)
+        if len(batch) and batch.scan_index is not None:
+            on_scan = batch.scan_index >= 0
+            covered, fused = max_scores_per_point(num_points, batch.scan_index[on_scan], scores.scores[on_scan])
+            net = SegmentationScores(fused)
+            net_labels, net_conf = net.labels, net.confidences
+            has_pred = net_labels >= 0
+            if self.rule == "override":
+                take = has_pred
+            else:
+                comp = np.where(net_conf > self.override_threshold, 1.0, net_conf)
+                take = has_pred & ((comp >= confidences[covered]) | (labels[covered] < 0))
+            idx = covered[take]
+            labels[idx] = net_labels[take]
+            confidences[idx] = net_conf[take]
+            source[idx] = FusedLabels.SOURCE_NETWORK
+        return FusedLabels(labels=labels, confidences=confidences, source=source)

@@ -1,0 +1,31 @@
+"""Segmenter ``ground_truth``: the oracle.
+
+Returns the known labels as one-hot scores. With it the pipeline measures
+propagation alone, and inserts ground truth (confidence 1) into the reference
+cloud: the mode that generates the training clusters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from labelprop.errors import ConfigError
+from labelprop.registry import register
+from labelprop.stages import Segmenter
+from labelprop.types import PointSetBatch, SegmentationScores
+
+
+@register("segmenter", "ground_truth")
+class GroundTruthSegmenter(Segmenter):
+    """One-hot scores of ``batch.labels``; points labelled -1 get an all-zero row (no prediction)."""
+
+    uses_ground_truth = True
+
+    def segment(self, batch: PointSetBatch) -> SegmentationScores:
+        if batch.labels is None:
+            raise ConfigError("segmenter=ground_truth needs labelled scans; this frame has no labels")
+        c = self.context.label_set.num_classes if self.context is not None else int(batch.labels.max(initial=-1)) + 1
+        scores = np.zeros((len(batch), c), dtype=np.float32)
+        known = (batch.labels >= 0) & (batch.labels < c)
+        scores[np.flatnonzero(known), batch.labels[known]] = 1.0
+        return SegmentationScores(scores)

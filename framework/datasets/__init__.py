@@ -1,0 +1,5 @@
+"""Dataset readers: sequences of :class:`labelprop.types.Scan`."""
+
+from labelprop.datasets.base import Dataset
+
+__all__ = ["Dataset"]

@@ -1,0 +1,206 @@
+"""The pipeline runner: wires the stages per frame.
+
+Three modes, the method and the paper's two baselines:
+
+* ``labelprop``: odometry -> propagate from the reference cloud -> cluster the
+  residual points -> densify -> segment the clusters -> fuse -> insert.
+* ``single_scan``: the segmenter on the current scan alone (sensor frame); no
+  odometry, no reference cloud.
+* ``pseudo_dense``: the segmenter on the whole accumulated cloud plus the
+  current scan, expressed in the current sensor frame; the scan's labels are
+  read off that prediction and inserted into the reference.
+
+After each frame the current scan enters the reference cloud with its fused
+labels and confidences, or with ground truth at confidence 1 when the
+segmenter is the oracle (``segmenter=ground_truth``): the training-cluster
+generation mode.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Dict, Optional
+
+import numpy as np
+
+from labelprop.errors import ConfigError
+from labelprop.stages import (
+    Accumulator,
+    Clusterer,
+    Densifier,
+    Fuser,
+    Odometry,
+    Propagator,
+    RunContext,
+    Segmenter,
+)
+from labelprop.types import (
+    Clusters,
+    FusedLabels,
+    PointSetBatch,
+    Propagation,
+    ReferenceCloud,
+    Scan,
+    SegmentationScores,
+)
+
+log = logging.getLogger(__name__)
+
+MODES = ("labelprop", "single_scan", "pseudo_dense")
+STAGES_USED = {
+    "labelprop": ("odometry", "accumulator", "propagator", "clusterer", "densifier", "segmenter", "fuser"),
+    "single_scan": ("segmenter", "fuser"),
+    "pseudo_dense": ("odometry", "accumulator", "segmenter", "fuser"),
+}
+
+
+def transform(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Apply a ``(4, 4)`` pose to ``(N, 3)`` points; float32 out."""
+    pose = np.asarray(pose, dtype=np.float64)
+    return (points.astype(np.float64) @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+
+
+@dataclass
+class FrameResult:
+    """Everything one frame produced (the training datamodule harvests ``batch``).
+
+    Attributes:
+        scan: the input scan (sensor frame).
+        pose: ``(4, 4)`` float64 pose used for the frame.
+        odometry_ok: False when odometry reported a failure (the scan was kept out
+            of the reference cloud and propagation was skipped).
+        odometry_message: the failure reason.
+        points_world: ``(N, 3)`` float32 scan in the world frame.
+        propagation, clusters, batch, scores, fused: each stage's output.
+        seconds: wall time per stage.
+    """
+
+    scan: Scan
+    pose: np.ndarray
+    odometry_ok: bool
+    odometry_message: str
+    points_world: np.ndarray
+    propagation: Propagation
+    clusters: Clusters
+    batch: PointSetBatch
+    scores: SegmentationScores
+    fused: FusedLabels
+    seconds: Dict[str, float] = field(default_factory=dict)
+
+
+class Pipeline:
+    """Runs one mode over scans, frame by frame; stages keep their own state.
+
+    Args:
+        mode: ``labelprop``, ``single_scan`` or ``pseudo_dense``.
+        stages: stage kind -> instance; only the kinds the mode uses are required.
+        context: label set, seed, device, given to each stage.
+    """
+
+    def __init__(self, mode: str, stages: Dict[str, object], context: RunContext) -> None:
+        if mode not in MODES:
+            raise ConfigError(f"pipeline.mode={mode!r}: choose one of {', '.join(MODES)}")
+        missing = [k for k in STAGES_USED[mode] if stages.get(k) is None]
+        if missing:
+            raise ConfigError(f"pipeline={mode} needs the stage(s) {', '.join(missing)}; choose them in the config")
+        self.mode = mode
+        self.context = context
+        self.odometry: Optional[Odometry] = stages.get("odometry")  # type: ignore[assignment]
+        self.accumulator: Optional[Accumulator] = stages.get("accumulator")  # type: ignore[assignment]
+        self.propagator: Optional[Propagator] = stages.get("propagator")  # type: ignore[assignment]
+        self.clusterer: Optional[Clusterer] = stages.get("clusterer")  # type: ignore[assignment]
+        self.densifier: Optional[Densifier] = stages.get("densifier")  # type: ignore[assignment]
+        self.segmenter: Segmenter = stages["segmenter"]  # type: ignore[assignment]
+        self.fuser: Fuser = stages["fuser"]  # type: ignore[assignment]
+        for kind in STAGES_USED[mode]:
+            stages[kind].bind(context)  # type: ignore[union-attr]
+
+    @property
+    def used_stages(self):
+        return [getattr(self, k) for k in STAGES_USED[self.mode]]
+
+    def reset(self) -> None:
+        """Start a new sequence: every stage forgets its state."""
+        for stage in self.used_stages:
+            stage.reset()
+
+    # ---------------------------------------------------------------------------------
+    def process(self, scan: Scan) -> FrameResult:
+        """Segment one scan and update the reference cloud."""
+        seconds: Dict[str, float] = {}
+        tick = time.perf_counter
+
+        def timed(name: str, fn, *args):
+            t0 = tick()
+            out = fn(*args)
+            seconds[name] = seconds.get(name, 0.0) + tick() - t0
+            return out
+
+        n = len(scan)
+        ok, message = True, ""
+        pose = np.eye(4)
+        if self.mode != "single_scan":
+            odo = timed("odometry", self.odometry.register, scan)
+            pose, ok, message = odo.pose, odo.ok, odo.message
+            if not ok:
+                log.warning("frame %s/%06d: odometry failure (%s); scan kept out of the reference", scan.sequence, scan.frame, message)
+        points_world = transform(scan.points, pose) if self.mode != "single_scan" else scan.points
+        clusters = Clusters.none()
+        propagation = Propagation.unlabelled(n)
+
+        if self.mode == "single_scan":
+            batch = PointSetBatch.from_scan(scan)
+        elif self.mode == "pseudo_dense":
+            reference = timed("accumulator", self.accumulator.reference)
+            batch = self._pseudo_dense_batch(scan, points_world, pose, reference)
+        else:
+            reference = timed("accumulator", self.accumulator.reference)
+            if ok and len(reference) and n:
+                propagation = timed("propagator", self.propagator.propagate, reference, points_world)
+            clusters = timed("clusterer", self.clusterer.cluster, points_world, propagation.residual)
+            batch = timed("densifier", self.densifier.densify, points_world, scan, clusters, reference)
+
+        if not self.segmenter.uses_ground_truth and batch.labels is not None:
+            batch.labels = None  # a network never sees ground truth at inference
+        scores = timed("segmenter", self.segmenter.segment, batch) if len(batch) else SegmentationScores(
+            np.zeros((0, self.context.label_set.num_classes), np.float32)
+        )
+        fused = timed("fuser", self.fuser.fuse, n, propagation, batch, scores)
+
+        if self.accumulator is not None and ok:
+            if self.segmenter.uses_ground_truth and scan.labels is not None:
+                ins_labels = scan.labels.astype(np.int64)
+                ins_conf = (ins_labels >= 0).astype(np.float32)
+            else:
+                ins_labels, ins_conf = fused.labels, fused.confidences
+            timed("accumulator", self.accumulator.insert, points_world, ins_labels, ins_conf, scan.frame, pose, scan.intensity)
+
+        return FrameResult(
+            scan=scan, pose=pose, odometry_ok=ok, odometry_message=message, points_world=points_world,
+            propagation=propagation, clusters=clusters, batch=batch, scores=scores, fused=fused, seconds=seconds,
+        )
+
+    def _pseudo_dense_batch(
+        self, scan: Scan, points_world: np.ndarray, pose: np.ndarray, reference: ReferenceCloud
+    ) -> PointSetBatch:
+        """Reference + current scan as one set, in the current sensor frame."""
+        n, m = len(scan), len(reference)
+        ref_local = transform(reference.points, np.linalg.inv(pose)) if m else np.zeros((0, 3), np.float32)
+        intensity = None
+        if scan.intensity is not None and (reference.intensity is not None or m == 0):
+            ref_int = reference.intensity if m else np.zeros(0, np.float32)
+            intensity = np.concatenate([scan.intensity, ref_int]).astype(np.float32)
+        labels = None
+        if scan.labels is not None:
+            labels = np.concatenate([scan.labels, reference.labels]).astype(np.int64)
+        return PointSetBatch(
+            points=np.concatenate([scan.points, ref_local]).astype(np.float32),
+            lengths=np.array([n + m]),
+            intensity=intensity,
+            labels=labels,
+            scan_index=np.concatenate([np.arange(n), np.full(m, -1)]).astype(np.int64),
+            reference_index=np.concatenate([np.full(n, -1), np.arange(m)]).astype(np.int64),
+            is_current=np.concatenate([np.ones(n, bool), np.zeros(m, bool)]),
+        )

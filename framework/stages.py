@@ -1,0 +1,172 @@
+"""The seven abstract pipeline stages of 3DLabelProp.
+
+One abstract base per stage; implementations register with
+:func:`labelprop.register` and are built from config by the registry. A stage
+instance owns its state (no module-level state): the pipeline creates one of
+each per sequence run and calls :meth:`Stage.reset` between sequences.
+
+Per frame the pipeline calls, in order::
+
+    odometry.register(scan)                      -> OdometryResult
+    accumulator.reference()                      -> ReferenceCloud
+    propagator.propagate(reference, xyz_world)   -> Propagation
+    clusterer.cluster(xyz_world, residual)       -> Clusters
+    densifier.densify(xyz_world, scan, clusters, reference) -> PointSetBatch
+    segmenter.segment(batch)                     -> SegmentationScores
+    fuser.fuse(len(scan), propagation, batch, scores) -> FusedLabels
+    accumulator.insert(xyz_world, labels, confidences, frame, ...)
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar, Optional
+
+import numpy as np
+
+from labelprop.types import (
+    Clusters,
+    FusedLabels,
+    OdometryResult,
+    PointSetBatch,
+    Propagation,
+    ReferenceCloud,
+    Scan,
+    SegmentationScores,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from labelprop.labelsets import LabelSet
+
+STAGE_KINDS = ("odometry", "accumulator", "propagator", "clusterer", "densifier", "segmenter", "fuser")
+"""The pipeline stages, in execution order. ``dataset`` is registered the same way."""
+
+
+@dataclass
+class RunContext:
+    """What every stage may need besides its own config, given by the pipeline.
+
+    Attributes:
+        label_set: the label set of the run (class names, dynamic classes).
+        seed: base seed; stages derive their own generators from it.
+        device: torch device string for stages that use one (``"cpu"``, ``"cuda"``).
+    """
+
+    label_set: "LabelSet"
+    seed: int = 0
+    device: str = "cpu"
+
+
+class Stage(abc.ABC):
+    """Base of every stage: holds the run context, resets its state."""
+
+    kind: ClassVar[str] = ""
+    context: Optional[RunContext] = None
+
+    def bind(self, context: RunContext) -> None:
+        """Receive the run context before the first frame."""
+        self.context = context
+
+    def reset(self) -> None:
+        """Forget per-sequence state (called before each sequence)."""
+
+
+class Odometry(Stage):
+    """Scan -> pose of the scan in the world frame (``world <- lidar``)."""
+
+    kind = "odometry"
+
+    @abc.abstractmethod
+    def register(self, scan: Scan) -> OdometryResult:
+        ...
+
+
+class Accumulator(Stage):
+    """Keeps the reference cloud: the previous ``N_s`` scans in the world frame."""
+
+    kind = "accumulator"
+
+    @abc.abstractmethod
+    def reference(self) -> ReferenceCloud:
+        """The current reference cloud (previous scans only)."""
+
+    @abc.abstractmethod
+    def insert(
+        self,
+        points: np.ndarray,
+        labels: np.ndarray,
+        confidences: np.ndarray,
+        frame: int,
+        pose: np.ndarray,
+        intensity: Optional[np.ndarray] = None,
+    ) -> None:
+        """Add a labelled scan (``points`` world frame ``(N, 3)`` float32) taken at ``pose``."""
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the reference cloud (for the memory benchmark)."""
+        ref = self.reference()
+        return sum(a.nbytes for a in (ref.points, ref.labels, ref.confidences, ref.frames))
+
+
+class Propagator(Stage):
+    """Reference cloud + current points -> propagated labels and confidences."""
+
+    kind = "propagator"
+
+    @abc.abstractmethod
+    def propagate(self, reference: ReferenceCloud, points: np.ndarray) -> Propagation:
+        """``points``: ``(N, 3)`` float32 current scan in the world frame."""
+
+
+class Clusterer(Stage):
+    """Residual points -> cluster ids."""
+
+    kind = "clusterer"
+
+    @abc.abstractmethod
+    def cluster(self, points: np.ndarray, residual: np.ndarray) -> Clusters:
+        """``points``: ``(N, 3)`` world frame; ``residual``: ``(R,)`` int64 indices to cluster."""
+
+
+class Densifier(Stage):
+    """Clusters + reference cloud -> densified point sets with back-indices."""
+
+    kind = "densifier"
+
+    @abc.abstractmethod
+    def densify(
+        self, points: np.ndarray, scan: Scan, clusters: Clusters, reference: ReferenceCloud
+    ) -> PointSetBatch:
+        """One point set per cluster: its current points plus reference context."""
+
+
+class Segmenter(Stage):
+    """Point sets -> per-point class scores. Backbones implement this.
+
+    Attributes:
+        uses_ground_truth: True for the oracle, which reads ``batch.labels``; the
+            pipeline then inserts ground truth (confidence 1) into the reference.
+    """
+
+    kind = "segmenter"
+    uses_ground_truth: ClassVar[bool] = False
+
+    @abc.abstractmethod
+    def segment(self, batch: PointSetBatch) -> SegmentationScores:
+        ...
+
+
+class Fuser(Stage):
+    """Propagated labels + network scores -> final labels of the current scan."""
+
+    kind = "fuser"
+
+    @abc.abstractmethod
+    def fuse(
+        self, num_points: int, propagation: Propagation, batch: PointSetBatch, scores: SegmentationScores
+    ) -> FusedLabels:
+        ...
+
+
+BASES = {cls.kind: cls for cls in (Odometry, Accumulator, Propagator, Clusterer, Densifier, Segmenter, Fuser)}
