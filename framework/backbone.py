@@ -1,0 +1,147 @@
+"""The contract between torch backbones, inference and training.
+
+A backbone plugin subclasses :class:`NetworkSegmenter`. It splits its work in
+two so that training can run the CPU-heavy part in DataLoader workers:
+
+* :meth:`prepare` (CPU, numpy/torch, picklable output): per batch of point
+  sets, everything that does not need gradients: centring, grid sub-sampling,
+  neighbour pyramids or kernel maps, input features.
+* :meth:`forward` (device): the network on a prepared batch, returning
+  ``(P, C)`` logits aligned with the *input* points of the batch (scores are
+  projected back to every input point).
+
+:meth:`segment` (inference) is ``softmax(forward(prepare(batch)))``.
+Training (``labelprop.training``) calls ``prepare`` in workers, ``forward`` in
+the LightningModule, and reads :attr:`network` for parameters.
+
+Importing this module imports torch; the core's ``__init__`` does not.
+"""
+
+from __future__ import annotations
+
+import abc
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from labelprop.errors import ConfigError
+from labelprop.stages import RunContext, Segmenter
+from labelprop.types import PointSetBatch, SegmentationScores
+
+FEATURE_MODES = ("occupancy", "intensity", "occupancy+intensity")
+
+
+def input_features(batch: PointSetBatch, mode: str) -> np.ndarray:
+    """``(P, F)`` float32 network input features for ``mode``.
+
+    ``occupancy``: a constant 1 (the paper's default, sensor-agnostic);
+    ``intensity``: the reflectivity alone; ``occupancy+intensity``: both.
+    """
+    if mode not in FEATURE_MODES:
+        raise ConfigError(f"features={mode!r}: choose one of {', '.join(FEATURE_MODES)}")
+    ones = np.ones((len(batch), 1), np.float32)
+    if mode == "occupancy":
+        return ones
+    if batch.intensity is None:
+        raise ConfigError(f"features={mode!r} needs intensity, but this data has none; use features=occupancy")
+    inten = np.asarray(batch.intensity, np.float32).reshape(-1, 1)
+    return inten if mode == "intensity" else np.concatenate([ones, inten], axis=1)
+
+
+def feature_dim(mode: str) -> int:
+    return {"occupancy": 1, "intensity": 1, "occupancy+intensity": 2}[mode]
+
+
+class NetworkSegmenter(Segmenter):
+    """A segmenter backed by a ``torch.nn.Module`` (KPConv, SRU-Net, ...).
+
+    Subclasses set ``self.network`` in :meth:`build_network` (called from
+    :meth:`bind`, when the class count is known) and implement :meth:`prepare`
+    and :meth:`forward`.
+
+    Common args every backbone accepts:
+        features: ``occupancy`` (default), ``intensity`` or ``occupancy+intensity``.
+        checkpoint: None, a path to a checkpoint, or a shipped name (e.g. ``demo``).
+        device: ``cpu``, ``cuda``, ``cuda:1`` or ``auto`` (CUDA when available).
+    """
+
+    network: Optional[torch.nn.Module] = None
+
+    def __init__(self, features: str = "occupancy", checkpoint: Optional[str] = None, device: str = "auto") -> None:
+        if features not in FEATURE_MODES:
+            raise ConfigError(f"segmenter.features={features!r}: choose one of {', '.join(FEATURE_MODES)}")
+        self.features = features
+        self.checkpoint = checkpoint
+        self.device_name = device
+
+    # ----- to implement ---------------------------------------------------------------
+    @abc.abstractmethod
+    def build_network(self, num_classes: int, in_channels: int) -> torch.nn.Module:
+        """Create the module (weights random) for ``num_classes`` outputs."""
+
+    @abc.abstractmethod
+    def prepare(self, batch: PointSetBatch) -> Any:
+        """CPU pre-processing of a batch; the result must be picklable and movable by :meth:`to_device`."""
+
+    @abc.abstractmethod
+    def forward(self, prepared: Any) -> torch.Tensor:
+        """``(P, C)`` logits for the batch's input points (gradients flow)."""
+
+    def to_device(self, prepared: Any, device: torch.device) -> Any:
+        """Move a prepared batch to ``device`` (default: every tensor attribute/entry)."""
+        return _move(prepared, device)
+
+    def resolve_checkpoint(self, name: str) -> Path:
+        """Map a checkpoint name (e.g. ``demo``) to a file; default: treat it as a path."""
+        return Path(name)
+
+    # ----- provided -------------------------------------------------------------------
+    @property
+    def device(self) -> torch.device:
+        name = self.device_name
+        if name == "auto":
+            name = "cuda" if torch.cuda.is_available() else "cpu"
+        if name.startswith("cuda") and not torch.cuda.is_available():
+            raise ConfigError(f"segmenter.device={self.device_name!r} but no CUDA device is available; use device=cpu")
+        return torch.device(name)
+
+    def bind(self, context: RunContext) -> None:
+        super().bind(context)
+        if self.network is None:
+            self.network = self.build_network(context.label_set.num_classes, self.in_channels)
+            if self.checkpoint:
+                from labelprop.checkpoints import load_segmenter_weights
+
+                load_segmenter_weights(self, self.resolve_checkpoint(self.checkpoint))
+            self.network.to(self.device)
+
+    @property
+    def in_channels(self) -> int:
+        return feature_dim(self.features)
+
+    @torch.no_grad()
+    def segment(self, batch: PointSetBatch) -> SegmentationScores:
+        if self.network is None:
+            raise ConfigError("segmenter used before bind(): build it through the pipeline")
+        if len(batch) == 0:
+            return SegmentationScores(np.zeros((0, self.context.label_set.num_classes), np.float32))
+        self.network.eval()
+        prepared = self.to_device(self.prepare(batch), self.device)
+        logits = self.forward(prepared)
+        return SegmentationScores(torch.softmax(logits.float(), dim=1).cpu().numpy())
+
+
+def _move(obj: Any, device: torch.device) -> Any:
+    if isinstance(obj, torch.Tensor):
+        return obj.to(device, non_blocking=True)
+    if isinstance(obj, dict):
+        return {k: _move(v, device) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_move(v, device) for v in obj)
+    if hasattr(obj, "__dataclass_fields__"):
+        import dataclasses
+
+        return dataclasses.replace(obj, **{f: _move(getattr(obj, f), device) for f in obj.__dataclass_fields__})
+    return obj
