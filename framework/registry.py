@@ -22,6 +22,7 @@ import dataclasses
 import importlib.metadata
 import inspect
 import logging
+import sys
 import types
 import typing
 from dataclasses import dataclass, field
@@ -208,8 +209,12 @@ def config_node(cls: type) -> type:
     sig = inspect.signature(cls.__init__)
     try:
         hints = typing.get_type_hints(cls.__init__)
-    except Exception:  # unresolvable forward references: fall back to untyped fields
-        hints = {}
+    except Exception:  # names imported locally: retry with typing's names, else untyped fields
+        try:
+            module = sys.modules.get(cls.__module__)
+            hints = typing.get_type_hints(cls.__init__, vars(module) if module else None, dict(vars(typing)))
+        except Exception:
+            hints = {}
     fields: List[Tuple[str, Any, Any]] = [("_target_", str, dataclasses.field(default=f"{cls.__module__}.{cls.__qualname__}"))]
     for pname, param in list(sig.parameters.items())[1:]:
         if param.kind in (param.VAR_POSITIONAL, param.VAR_KEYWORD):
@@ -230,9 +235,22 @@ def config_node(cls: type) -> type:
 
 def build(entry_or_cfg: Any, **overrides: Any) -> Any:
     """Instantiate a stage from its config node (``_target_`` + kwargs)."""
+    from hydra.errors import InstantiationException
     from hydra.utils import instantiate
+    from omegaconf.errors import MissingMandatoryValue
 
-    return instantiate(entry_or_cfg, **overrides, _convert_="all")
+    from labelprop.errors import ConfigError, LabelpropError
+
+    try:
+        return instantiate(entry_or_cfg, **overrides, _convert_="all")
+    except InstantiationException as err:
+        cause = err.__cause__
+        if isinstance(cause, LabelpropError):  # the stage's own message, not Hydra's wrapper
+            raise cause from None
+        raise ConfigError(f"{err}".strip().splitlines()[0] + (f": {cause}" if cause else "")) from None
+    except MissingMandatoryValue as err:
+        key = getattr(err, "full_key", None) or str(err)
+        raise ConfigError(f"missing value for {key}; set it on the command line, e.g. {key}=...") from None
 
 
 def stage_class(kind: str) -> Optional[Type]:

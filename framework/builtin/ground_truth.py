@@ -17,15 +17,18 @@ from labelprop.types import PointSetBatch, SegmentationScores
 
 @register("segmenter", "ground_truth")
 class GroundTruthSegmenter(Segmenter):
-    """One-hot scores of ``batch.labels``; points labelled -1 get an all-zero row (no prediction)."""
+    """One-hot scores of ``batch.labels``; points labelled -1, and frames without labels, get
+    all-zero rows (no prediction)."""
 
     uses_ground_truth = True
 
     def segment(self, batch: PointSetBatch) -> SegmentationScores:
-        if batch.labels is None:
-            raise ConfigError("segmenter=ground_truth needs labelled scans; this frame has no labels")
-        c = self.context.label_set.num_classes if self.context is not None else int(batch.labels.max(initial=-1)) + 1
+        if self.context is None:
+            raise ConfigError("segmenter=ground_truth used before bind(): build it through the pipeline")
+        c = self.context.label_set.num_classes
         scores = np.zeros((len(batch), c), dtype=np.float32)
+        if batch.labels is None:  # an unannotated frame: no prediction (the metric skips such frames)
+            return SegmentationScores(scores)
         known = (batch.labels >= 0) & (batch.labels < c)
         scores[np.flatnonzero(known), batch.labels[known]] = 1.0
         return SegmentationScores(scores)

@@ -1,0 +1,29 @@
+# labelprop-infer: run a pipeline over a dataset, write predictions and metrics.
+# Every stage group below is filled by a registered implementation (built-in
+# or plugin); `labelprop-plugins` lists the choices.
+defaults:
+  - dataset: semantickitti
+  - pipeline: labelprop
+  - odometry: poses
+  - optional accumulator: voxel_window
+  - optional propagator: radius_vote
+  - optional clusterer: kmeans
+  - optional densifier: subvoxel
+  - segmenter: ground_truth
+  - fuser: network_override
+  - _self_
+
+seed: 0            # base seed of every stochastic stage (K-means init, noisy poses, ...)
+progress: true     # progress bar over frames (shown on a terminal)
+output:
+  labels: true     # write sequences/NN/predictions/NNNNNN.label in the run dir
+  poses: true      # write sequences/NN/poses.txt (odometry poses, lidar frame, KITTI 3x4)
+
+hydra:
+  run:
+    dir: runs/infer/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: runs/infer-multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false
