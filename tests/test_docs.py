@@ -1,0 +1,19 @@
+"""Docs that must match the code."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_configuration_md_matches_registered_stages():
+    res = subprocess.run([sys.executable, str(REPO / "tools/gen_config_docs.py"), "--check"],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+
+
+def test_readme_starts_with_the_two_commands():
+    head = (REPO / "README.md").read_text().split("\n")[:6]
+    text = "\n".join(head)
+    assert text.index("make demo") < text.index("make test")
