@@ -12,6 +12,7 @@ defaults:
   - segmenter: ground_truth
   - fuser: network_override
   - _self_
+  - experiment: null   # conf/experiment/*.yaml: the paper's ablations as sweeps (-m)
 
 seed: 0            # base seed of every stochastic stage (K-means init, noisy poses, ...)
 progress: true     # progress bar over frames (shown on a terminal)

@@ -1,0 +1,67 @@
+"""Python entry points mirroring the command-line apps (for notebooks, tools and tests).
+
+    from labelprop.api import compose, infer
+    cfg = compose("infer", ["dataset.root=/data/sk", "pipeline=single_scan"])
+    metrics = infer(["dataset.root=/data/sk", "segmenter=ground_truth"], out_dir="runs/mine")
+
+The same config tree, the same plugin discovery and the same validation as the
+console scripts.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence
+
+from omegaconf import DictConfig
+
+from labelprop.registry import Registry
+
+
+def compose(config_name: str, overrides: Sequence[str] = (), registry: Optional[Registry] = None) -> DictConfig:
+    """Compose ``conf/<config_name>.yaml`` with ``overrides`` after discovering plugins."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    from labelprop.apps.common import CONFIG_PACKAGE, check_stage_choices
+
+    registry = registry or Registry.discover()
+    registry.store_configs()
+    check_stage_choices(list(overrides), registry)
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_module(config_module=CONFIG_PACKAGE, version_base="1.3"):
+        return hydra_compose(config_name=config_name, overrides=list(overrides))
+
+
+def infer(
+    overrides: Sequence[str],
+    out_dir: Optional[Path] = None,
+    on_frame: Optional[Callable[[Any], None]] = None,
+    registry: Optional[Registry] = None,
+) -> Dict[str, Any]:
+    """Run ``labelprop-infer`` in-process; writes predictions/metrics.json under ``out_dir`` when given."""
+    from omegaconf import OmegaConf
+
+    from labelprop.apps.build import build_dataset, build_pipeline
+    from labelprop.apps.common import write_json
+    from labelprop.runner import OutputOptions, run_sequences
+
+    cfg = compose("infer", overrides, registry)
+    dataset = build_dataset(cfg)
+    pipeline = build_pipeline(cfg, dataset.label_set)
+    root = Path(out_dir) if out_dir is not None else None
+    output = OutputOptions(root=root, labels=bool(cfg.output.labels), poses=bool(cfg.output.poses))
+    metrics = run_sequences(dataset, pipeline, output, progress=bool(cfg.progress), on_frame=on_frame)
+    metrics["pipeline"] = pipeline.mode
+    if root is not None:
+        root.mkdir(parents=True, exist_ok=True)
+        (root / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        write_json(root / "metrics.json", metrics)
+    return metrics
+
+
+def overrides_from(mapping: Dict[str, Any]) -> List[str]:
+    """``{"propagator.d_p": 0.1}`` -> ``["propagator.d_p=0.1"]``."""
+    return [f"{k}={v}" for k, v in mapping.items()]
