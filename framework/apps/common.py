@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional
 
-from labelprop.errors import LabelpropError
+from labelprop.errors import LabelpropError, PluginError
 from labelprop.registry import KINDS, Registry, unknown_choice_message
 
 log = logging.getLogger("labelprop")
@@ -38,7 +38,7 @@ def check_stage_choices(argv: List[str], registry: Registry) -> None:
         available = sorted(set(registry.names(key)) | set(yaml_presets(key)))
         for name in value.split(","):
             if name not in available:
-                raise LabelpropError(unknown_choice_message(key, name, available, registry.failures))
+                raise PluginError(unknown_choice_message(key, name, available, registry.failures))
 
 
 def fail(message: str, code: int = 2) -> None:
