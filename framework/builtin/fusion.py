@@ -17,7 +17,7 @@ from typing import Tuple
 
 import numpy as np
 
-from labelprop.errors import ConfigError
+from labelprop.errors import ConfigError, DataError
 from labelprop.registry import register
 from labelprop.stages import Fuser
 from labelprop.types import FusedLabels, PointSetBatch, Propagation, SegmentationScores
@@ -56,6 +56,12 @@ class NetworkOverrideFuser(Fuser):
     def fuse(
         self, num_points: int, propagation: Propagation, batch: PointSetBatch, scores: SegmentationScores
     ) -> FusedLabels:
+        if len(propagation.labels) != num_points:
+            raise DataError(f"fuser: propagation covers {len(propagation.labels)} points, the scan has {num_points}")
+        if len(batch) and (scores.scores.ndim != 2 or len(scores.scores) != len(batch)):
+            raise DataError(
+                f"fuser: the segmenter returned {len(scores.scores)} score rows for a batch of {len(batch)} points"
+            )
         labels = propagation.labels.copy()
         confidences = propagation.confidences.copy()
         source = np.where(labels >= 0, FusedLabels.SOURCE_PROPAGATION, FusedLabels.SOURCE_NONE).astype(np.int8)

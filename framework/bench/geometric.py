@@ -1,0 +1,297 @@
+"""Benchmark of the geometric stages (accumulate, propagate, cluster, densify, fuse).
+
+``run(sequence_root, frames, num_scans, out_dir)`` runs the ``labelprop``
+pipeline with dataset poses and the ground-truth oracle (odometry and the
+network excluded from the figures) over a SemanticKITTI sequence, or over a
+synthetic ~120k-point street sequence generated here when no root is given.
+It reports per-stage milliseconds per frame (median over the frames after the
+window is full), peak memory, and, measured in the same run on the same
+frames, two straightforward baselines as ratios:
+
+* scipy ``cKDTree`` built on the reference + ``query_ball_point`` with the same
+  propagation formula (vectorised vote) versus ``radius_vote``;
+* ``scipy.cluster.vq.kmeans2`` on the same residual points versus ``kmeans``.
+
+A second, accumulator-only run inserts ``memory_frames`` synthetic scans and
+reports the reference cloud's memory at frame 100 and at the last frame.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import resource
+import time
+from pathlib import Path
+from typing import Dict, Iterator, List, Optional
+
+import numpy as np
+
+from labelprop.builtin.accumulator import VoxelWindowAccumulator
+from labelprop.builtin.clusterer import KMeansClusterer
+from labelprop.builtin.densifier import SubvoxelDensifier
+from labelprop.builtin.fusion import NetworkOverrideFuser
+from labelprop.builtin.ground_truth import GroundTruthSegmenter
+from labelprop.builtin.poses import DatasetPoses
+from labelprop.builtin.propagator import RadiusVotePropagator
+from labelprop.labelsets import load_label_set
+from labelprop.pipeline import Pipeline
+from labelprop.stages import RunContext
+from labelprop.types import Scan
+
+log = logging.getLogger(__name__)
+
+GEOMETRIC = ("accumulator", "propagator", "clusterer", "densifier", "fuser")
+
+
+# --------------------------------------------------------------------------------------
+# synthetic street: a 64-beam spinning LiDAR driving down a street canyon
+# --------------------------------------------------------------------------------------
+def synthetic_street(frames: int, seed: int = 0, beams: int = 64, azimuths: int = 1875, speed: float = 1.0) -> Iterator[Scan]:
+    """Yield ``frames`` scans of about ``beams * azimuths`` (120k) points.
+
+    Road (|y| < 6 m) and sidewalk planes, building facades at |y| = 12 m with
+    regularly spaced poles and trees (boxes), parked cars (static boxes) and
+    two moving cars. The ego drives ``speed`` m per frame along x. Labels are
+    SemanticKITTI training ids; poses are exact.
+    """
+    ls = load_label_set("semantickitti")
+    cid = {c: i for i, c in enumerate(ls.classes)}
+    rng = np.random.default_rng(seed)
+    elev = np.radians(np.linspace(-24.8, 2.0, beams))
+    azim = np.linspace(-np.pi, np.pi, azimuths, endpoint=False)
+    el, az = np.meshgrid(elev, azim, indexing="ij")
+    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1).reshape(-1, 3)
+    # static boxes along the street: (xmin, xmax, ymin, ymax, zmin, zmax, label), repeated every 30 m
+    period = 30.0
+    base_boxes = [
+        (2, 6.5, -4.8, -3.0, -1.73, -0.2, cid["car"]),  # parked car
+        (14, 14.3, 6.5, 6.8, -1.73, 4.0, cid["pole"]),
+        (22, 23, 8.5, 9.5, -1.73, 1.5, cid["trunk"]),
+        (21, 24, 7.5, 10.5, 1.5, 5.0, cid["vegetation"]),
+        (8, 8.3, -7.0, -6.7, -1.73, 3.0, cid["traffic-sign"]),
+    ]
+    for f in range(frames):
+        ego = np.array([speed * f, 0.0, 0.0])
+        x0 = ego[0]
+        k0 = math.floor((x0 - 80) / period)
+        boxes = [
+            (b[0] + k * period, b[1] + k * period, *b[2:]) for k in range(k0, k0 + int(160 / period) + 2) for b in base_boxes
+        ]
+        # two moving cars, faster than the ego, in the lanes
+        for lane, off, v in ((2.0, 10.0, 1.6), (-2.0, -15.0, 0.4)):
+            cx = off + v * speed * f
+            boxes.append((cx, cx + 4.5, lane - 0.9, lane + 0.9, -1.4, -0.1, cid["car"]))
+        bx = np.array([b[:6] for b in boxes], np.float64)
+        blab = np.array([b[6] for b in boxes], np.int64)
+        o = np.array([0.0, 0.0, 0.0])  # sensor at its own origin; world = sensor + ego
+        t_best = np.full(len(dirs), np.inf)
+        lab = np.full(len(dirs), -1, np.int64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tg = np.where(dirs[:, 2] < 0, -1.73 / dirs[:, 2], np.inf)
+            for y_wall in (12.0, -12.0):
+                tw = (y_wall - o[1]) / dirs[:, 1]
+                tw = np.where((tw > 0) & (o[2] + tw * dirs[:, 2] < 15.0), tw, np.inf)
+                better = tw < t_best
+                t_best[better], lab[better] = tw[better], cid["building"]
+            better = tg < t_best
+            hit_g = tg[better]
+            t_best[better] = hit_g
+            y_g = np.abs(dirs[better, 1] * hit_g)
+            lab[better] = np.where(y_g < 6.0, cid["road"], cid["sidewalk"])
+            # boxes (slab test), in sensor coordinates
+            lo = bx[:, [0, 2, 4]] - ego
+            hi = bx[:, [1, 3, 5]] - ego
+            inv = 1.0 / dirs  # (N, 3)
+            t1 = (lo[None, :, :] - o) * inv[:, None, :]
+            t2 = (hi[None, :, :] - o) * inv[:, None, :]
+            tmin = np.nanmax(np.minimum(t1, t2), axis=2)
+            tmax = np.nanmin(np.maximum(t1, t2), axis=2)
+            tb = np.where((tmax >= tmin) & (tmin > 0), tmin, np.inf)
+            j = tb.argmin(axis=1)
+            tbj = tb[np.arange(len(dirs)), j]
+            better = tbj < t_best
+            t_best[better], lab[better] = tbj[better], blab[j[better]]
+        ok = np.isfinite(t_best) & (t_best < 120.0)
+        r = t_best[ok] + rng.normal(0, 0.01, ok.sum())
+        pts = (dirs[ok] * r[:, None]).astype(np.float32)
+        pose = np.eye(4)
+        pose[:3, 3] = ego
+        yield Scan(points=pts, intensity=rng.uniform(0, 1, len(pts)).astype(np.float32), labels=lab[ok],
+                   pose=pose, sequence="synthetic", frame=f)
+
+
+def _dataset_scans(root: str, frames: int) -> Iterator[Scan]:
+    from labelprop.datasets.semantickitti import SemanticKittiDataset
+
+    ds = SemanticKittiDataset(root)
+    seq = ds.sequences()[0]
+    for f in ds.frame_ids(seq)[:frames]:
+        scan = ds.read(seq, f)
+        if scan.labels is None:  # the oracle needs labels: unlabelled frames time the same with -1
+            scan.labels = np.full(len(scan), -1, np.int64)
+        yield scan
+
+
+# --------------------------------------------------------------------------------------
+# baselines
+# --------------------------------------------------------------------------------------
+def kdtree_propagation(prop: RadiusVotePropagator, ref, points: np.ndarray) -> np.ndarray:
+    """Straightforward baseline: cKDTree + query_ball_point + the same vote; returns labels ``(N,)``."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(ref.points)
+    lists = tree.query_ball_point(points, prop.radius)
+    counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
+    nb = np.concatenate([np.asarray(x, np.int64) for x in lists]) if counts.sum() else np.zeros(0, np.int64)
+    qi = np.repeat(np.arange(len(points)), counts)
+    d2 = ((ref.points[nb] - points[qi]) ** 2).sum(1).astype(np.float32)
+    w = prop.weights(ref.confidences[nb], d2)
+    lab = ref.labels[nb]
+    ok = (w > prop.min_weight) & (lab >= 0)
+    c = prop.context.label_set.num_classes
+    sums = np.bincount(qi[ok] * c + lab[ok], weights=w[ok], minlength=len(points) * c).reshape(-1, c)
+    best = sums.argmax(1)
+    out = np.where(sums.max(1) > 0, best, -1)
+    out[prop.context.label_set.is_dynamic[np.maximum(out, 0)] & (out >= 0)] = -1
+    return out
+
+
+def _median_ms(values: List[float]) -> float:
+    return float(np.median(values) * 1000.0) if values else float("nan")
+
+
+def run(
+    sequence_root: Optional[str] = None,
+    frames: int = 40,
+    num_scans: int = 20,
+    out_dir: str = ".",
+    baseline_frames: int = 3,
+    memory_frames: int = 1000,
+    seed: int = 0,
+) -> Dict[str, object]:
+    """Run the benchmark; returns (and writes to ``out_dir/geometric.json``) the figures."""
+    ls = load_label_set("semantickitti")
+    ctx = RunContext(label_set=ls, seed=seed)
+    stages = dict(
+        odometry=DatasetPoses(), accumulator=VoxelWindowAccumulator(num_scans=num_scans),
+        propagator=RadiusVotePropagator(), clusterer=KMeansClusterer(), densifier=SubvoxelDensifier(),
+        segmenter=GroundTruthSegmenter(), fuser=NetworkOverrideFuser(),
+    )
+    pipe = Pipeline("labelprop", stages, ctx)
+    scans = _dataset_scans(sequence_root, frames) if sequence_root else synthetic_street(frames, seed)
+    warm = min(num_scans, max(frames - 1, 0)) if sequence_root is None else 1
+    per_stage: Dict[str, List[float]] = {k: [] for k in GEOMETRIC}
+    totals: List[float] = []
+    base_prop: List[float] = []
+    ours_prop: List[float] = []
+    base_km: List[float] = []
+    ours_km: List[float] = []
+    agree: List[float] = []
+    sizes: List[int] = []
+    ref_sizes: List[int] = []
+    batch_sizes: List[int] = []
+    residual: List[int] = []
+    measured = 0
+    for i, scan in enumerate(scans):
+        ref = pipe.accumulator.reference()
+        res = pipe.process(scan)
+        if i < warm:
+            continue
+        measured += 1
+        secs = res.seconds
+        for k in GEOMETRIC:
+            per_stage[k].append(secs.get(k, 0.0))
+        totals.append(sum(secs.get(k, 0.0) for k in GEOMETRIC))
+        sizes.append(len(scan))
+        ref_sizes.append(len(ref))
+        batch_sizes.append(len(res.batch))
+        residual.append(len(res.propagation.residual))
+        if len(base_prop) < baseline_frames and len(ref):
+            # propagate again on the same reference (the accumulator has not evicted: views stay valid
+            # only until insert, so rebuild the pre-insert reference by re-running is not possible;
+            # instead time both on the post-insert reference, identical work for both)
+            ref_now = pipe.accumulator.reference()
+            t0 = time.perf_counter()
+            ours = pipe.propagator.propagate(ref_now, res.points_world)
+            ours_prop.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            theirs = kdtree_propagation(pipe.propagator, ref_now, res.points_world)
+            base_prop.append(time.perf_counter() - t0)
+            agree.append(float((ours.labels == theirs).mean()))
+            rpts = res.points_world[res.propagation.residual].astype(np.float64)
+            if len(rpts) >= 20:
+                from scipy.cluster.vq import kmeans2
+
+                km = KMeansClusterer()
+                km.bind(ctx)
+                t0 = time.perf_counter()
+                km.cluster(res.points_world, res.propagation.residual)
+                ours_km.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                kmeans2(rpts, 20, iter=km.max_iterations, minit="++", seed=seed)
+                base_km.append(time.perf_counter() - t0)
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+    # memory over a long sequence, accumulator only
+    memory = {}
+    if memory_frames > 0:
+        acc = VoxelWindowAccumulator(num_scans=num_scans)
+        acc.index.table(acc.index.cells_for([2.0] * 3))  # the densifier's table is maintained too
+        t_ins: List[float] = []
+        # the street repeats every 30 m and the ego drives 1 m per frame: scan f + 30 equals scan f in the
+        # sensor frame (static parts), so 30 generated scans, shifted along the road, make any length
+        cycle = list(synthetic_street(30, seed + 1))
+        for f in range(memory_frames):
+            scan = cycle[f % 30]
+            pose = scan.pose.copy()
+            pose[0, 3] = float(f)
+            w = (scan.points.astype(np.float64) + pose[:3, 3]).astype(np.float32)
+            t0 = time.perf_counter()
+            acc.insert(w, scan.labels, np.ones(len(w), np.float32), f, pose, scan.intensity)
+            t_ins.append(time.perf_counter() - t0)
+            if f + 1 in (100, memory_frames):
+                memory[f"frame_{f + 1}_mb"] = acc.memory_bytes() / 2**20
+                memory[f"frame_{f + 1}_points"] = len(acc.reference())
+        memory["insert_ms_median"] = _median_ms(t_ins)
+        if "frame_100_mb" in memory:
+            memory["ratio_last_over_100"] = memory[f"frame_{memory_frames}_mb"] / memory["frame_100_mb"]
+
+    figures: Dict[str, object] = {
+        "source": sequence_root or "synthetic_street",
+        "frames_measured": measured,
+        "num_scans": num_scans,
+        "points_per_scan_median": float(np.median(sizes)) if sizes else 0.0,
+        "reference_points_median": float(np.median(ref_sizes)) if ref_sizes else 0.0,
+        "residual_points_median": float(np.median(residual)) if residual else 0.0,
+        "batch_points_median": float(np.median(batch_sizes)) if batch_sizes else 0.0,
+        "ms_per_frame_median": {k: _median_ms(v) for k, v in per_stage.items()},
+        "geometric_total_ms_median": _median_ms(totals),
+        "peak_rss_mb": peak_rss_mb,
+        "baselines": {
+            "propagation_ours_ms": _median_ms(ours_prop),
+            "propagation_ckdtree_ms": _median_ms(base_prop),
+            "propagation_speedup": (float(np.median(base_prop) / np.median(ours_prop)) if ours_prop else None),
+            "propagation_label_agreement": float(np.mean(agree)) if agree else None,
+            "kmeans_ours_ms": _median_ms(ours_km),
+            "kmeans_scipy_kmeans2_ms": _median_ms(base_km),
+            "kmeans_speedup": (float(np.median(base_km) / np.median(ours_km)) if ours_km else None),
+        },
+        "memory": memory,
+    }
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "geometric.json").write_text(json.dumps(figures, indent=2))
+    log.info("geometric benchmark:\n%s", json.dumps(figures, indent=2))
+    return figures
+
+
+if __name__ == "__main__":  # python -m labelprop.bench.geometric [root] [frames]
+    import sys
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    root = sys.argv[1] if len(sys.argv) > 1 and sys.argv[1] != "-" else None
+    n = int(sys.argv[2]) if len(sys.argv) > 2 else 40
+    mem = int(sys.argv[3]) if len(sys.argv) > 3 else 1000
+    run(root, n, 20, "bench_out", memory_frames=mem)

@@ -1,0 +1,228 @@
+"""Accumulator ``voxel_window``: the reference cloud of the previous ``N_s`` scans.
+
+World-frame points on a ``grid_size`` grid, one point per grid voxel (the
+newest point wins), each with label, confidence, frame index and intensity.
+Updated incrementally per frame:
+
+* insert: the new scan's points (beyond ``max_range`` from the sensor dropped)
+  are de-duplicated on the grid; voxels already present are overwritten in
+  place, new voxels are appended and merged into the sorted key tables;
+* evict: the voxels still owned by the scan that left the window are deleted
+  by swap-remove (the tail rows fill the holes), so the arrays stay compact and
+  the reference cloud is a zero-copy view.
+
+No step re-sorts or re-hashes the whole cloud; memory is bounded by the window.
+The :class:`~labelprop.geometry.VoxelIndex` travels as ``ReferenceCloud.index``:
+propagator and densifier ask it for key tables at their cell sizes and get
+them maintained incrementally from then on.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from dataclasses import dataclass
+from typing import Deque, Optional, Tuple
+
+import numpy as np
+
+from labelprop.errors import ConfigError, DataError
+from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, voxel_coords
+from labelprop.registry import register
+from labelprop.stages import Accumulator
+from labelprop.types import ReferenceCloud
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class _Entry:
+    """One scan of the window: its frame, anchor position and the voxel keys it wrote."""
+
+    frame: int
+    anchor: np.ndarray  # (3,) float64 sensor position when the entry was opened
+    keys: np.ndarray  # (n,) int64 keys in the primary table layout
+
+
+@register("accumulator", "voxel_window")
+class VoxelWindowAccumulator(Accumulator):
+    """Args:
+    num_scans: N_s, scans kept in the reference cloud (paper: 20).
+    grid_size: sub-sampling grid in metres, one point per voxel (paper: 0.05).
+    max_range: points farther than this from the sensor that captured them are
+        not inserted (paper: 75 m "acquisition range").
+    min_motion: when > 0, a scan taken less than this distance (m) from the
+        position where the newest window entry was opened *replaces* that entry
+        instead of opening a new one (standing still does not flush the window).
+    index_cell: cell size (m) of the key table built up front (the propagator's
+        radius rounded up to the grid: 0.25 m for the defaults); other sizes are
+        built on first request.
+    """
+
+    def __init__(
+        self,
+        num_scans: int = 20,
+        grid_size: float = 0.05,
+        max_range: float = 75.0,
+        min_motion: float = 0.0,
+        index_cell: float = 0.25,
+    ) -> None:
+        if int(num_scans) < 1:
+            raise ConfigError(f"accumulator.num_scans={num_scans}: keep at least 1 scan")
+        if not grid_size > 0:
+            raise ConfigError(f"accumulator.grid_size={grid_size}: must be > 0 (metres)")
+        if not max_range > 0:
+            raise ConfigError(f"accumulator.max_range={max_range}: must be > 0 (metres)")
+        if min_motion < 0:
+            raise ConfigError(f"accumulator.min_motion={min_motion}: must be >= 0 (0 disables the rule)")
+        self.num_scans = int(num_scans)
+        self.grid_size = float(grid_size)
+        self.max_range = float(max_range)
+        self.min_motion = float(min_motion)
+        self.index_cell = float(index_cell)
+        self.reset()
+
+    # ----------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self._m = 0
+        self._cap = 0
+        self._xyz = np.zeros((0, 3), np.float32)
+        self._labels = np.zeros(0, np.int64)
+        self._conf = np.zeros(0, np.float32)
+        self._frames = np.zeros(0, np.int64)
+        self._intensity = np.zeros(0, np.float32)
+        self._entries: Deque[_Entry] = deque()
+        self.index = VoxelIndex(self.grid_size, self._live_coords)
+        k = self.index.cells_for([self.index_cell] * 3)
+        self._primary: KeyTable = self.index.table(k)
+
+    def _live_coords(self) -> Tuple[np.ndarray, np.ndarray]:
+        m = self._m
+        return voxel_coords(self._xyz[:m], self.grid_size), np.arange(m, dtype=np.int64)
+
+    def _grow(self, need: int) -> None:
+        if need <= self._cap:
+            return
+        cap = max(need, int(self._cap * 1.5) + 1024)
+        for name in ("_xyz", "_labels", "_conf", "_frames", "_intensity"):
+            old = getattr(self, name)
+            new = np.zeros((cap,) + old.shape[1:], old.dtype)
+            new[: self._m] = old[: self._m]
+            setattr(self, name, new)
+        self._cap = cap
+
+    # ----------------------------------------------------------------------------------
+    def reference(self) -> ReferenceCloud:
+        """Zero-copy views of the live rows; valid until the next :meth:`insert`."""
+        m = self._m
+        return ReferenceCloud(
+            points=self._xyz[:m], labels=self._labels[:m], confidences=self._conf[:m],
+            frames=self._frames[:m], intensity=self._intensity[:m], index=self.index,
+        )
+
+    @property
+    def frames_in_window(self) -> list:
+        return [e.frame for e in self._entries]
+
+    def memory_bytes(self) -> int:
+        """Bytes held: allocated point arrays, key tables and per-scan key lists."""
+        arrays = sum(getattr(self, n).nbytes for n in ("_xyz", "_labels", "_conf", "_frames", "_intensity"))
+        return arrays + self.index.nbytes + sum(e.keys.nbytes for e in self._entries)
+
+    # ----------------------------------------------------------------------------------
+    def insert(
+        self,
+        points: np.ndarray,
+        labels: np.ndarray,
+        confidences: np.ndarray,
+        frame: int,
+        pose: np.ndarray,
+        intensity: Optional[np.ndarray] = None,
+    ) -> None:
+        """Insert one scan. ``points`` ``(N, 3)`` world frame, ``labels`` ``(N,)`` int64,
+        ``confidences`` ``(N,)`` in [0, 1], ``pose`` ``(4, 4)`` world <- lidar."""
+        points = np.asarray(points, np.float32).reshape(-1, 3)
+        n = len(points)
+        labels = np.asarray(labels, np.int64).reshape(-1)
+        confidences = np.asarray(confidences, np.float32).reshape(-1)
+        if len(labels) != n or len(confidences) != n or (intensity is not None and len(intensity) != n):
+            raise DataError(
+                f"accumulator.insert(frame {frame}): {n} points but {len(labels)} labels, "
+                f"{len(confidences)} confidences, {None if intensity is None else len(intensity)} intensities"
+            )
+        pose = np.asarray(pose, np.float64)
+        if pose.shape != (4, 4) or not np.isfinite(pose).all():
+            raise DataError(f"accumulator.insert(frame {frame}): pose must be a finite (4, 4) matrix")
+        centre = pose[:3, 3]
+        inten = np.zeros(n, np.float32) if intensity is None else np.asarray(intensity, np.float32)
+        keep = np.isfinite(points).all(axis=1)
+        if not keep.all():
+            log.warning("frame %s: %d non-finite points not inserted into the reference", frame, (~keep).sum())
+        d = points.astype(np.float64) - centre
+        keep &= np.einsum("ij,ij->i", d, d) <= self.max_range**2
+        conf = np.nan_to_num(confidences, nan=0.0, posinf=1.0, neginf=0.0).clip(0.0, 1.0)
+        conf = np.where(labels >= 0, conf, 0.0).astype(np.float32)
+        labels = np.where(labels >= 0, labels, -1)
+
+        # window bookkeeping: the min-motion rule replaces the newest entry
+        anchor = centre.copy()
+        if self.min_motion > 0 and self._entries:
+            last = self._entries[-1]
+            if np.linalg.norm(centre - last.anchor) < self.min_motion:
+                self._evict(self._entries.pop())
+                anchor = last.anchor
+
+        pts = points[keep]
+        if len(pts):
+            coords = voxel_coords(pts, self.grid_size)
+            keys = self._primary.layout.keys(coords)
+            _, first = np.unique(keys, return_index=True)
+            pts, coords, keys = pts[first], coords[first], keys[first]
+            lab, cf, it = labels[keep][first], conf[keep][first], inten[keep][first]
+            pos = self._primary.find(keys)
+            old = pos >= 0
+            slots = np.empty(len(keys), np.int64)
+            slots[old] = self._primary.slots[pos[old]]
+            n_new = int((~old).sum())
+            self._grow(self._m + n_new)
+            slots[~old] = np.arange(self._m, self._m + n_new)
+            self._m += n_new
+            self._xyz[slots] = pts
+            self._labels[slots] = lab
+            self._conf[slots] = cf
+            self._frames[slots] = int(frame)
+            self._intensity[slots] = it
+            self.index.insert(coords[~old], slots[~old])
+        else:
+            keys = np.zeros(0, np.int64)
+        self._entries.append(_Entry(int(frame), anchor, keys))
+        while len(self._entries) > self.num_scans:
+            self._evict(self._entries.popleft())
+
+    def _evict(self, entry: _Entry) -> None:
+        """Delete the voxels ``entry`` still owns (newer scans may have taken some over)."""
+        if not len(entry.keys):
+            return
+        pos = self._primary.find(entry.keys)
+        slots = self._primary.slots[pos[pos >= 0]]
+        dead = np.sort(slots[self._frames[slots] == entry.frame])
+        if not len(dead):
+            return
+        self.index.remove(voxel_coords(self._xyz[dead], self.grid_size))
+        m, e = self._m, len(dead)
+        new_m = m - e
+        tail_dead = np.zeros(e, bool)
+        tail_dead[dead[dead >= new_m] - new_m] = True
+        movers = np.arange(new_m, m)[~tail_dead]
+        holes = dead[dead < new_m]
+        if len(holes):
+            for arr in (self._xyz, self._labels, self._conf, self._frames, self._intensity):
+                arr[holes] = arr[movers]
+            self.index.reassign(voxel_coords(self._xyz[holes], self.grid_size), holes)
+        self._m = new_m
+
+
+def layout_for(grid: float, cell: float) -> CellLayout:
+    """The layout of cubic cells of ``cell`` metres on a ``grid`` grid (helper for tests)."""
+    k = max(1, int(np.ceil(cell / grid - 1e-9)))
+    return CellLayout((k, k, k))

@@ -1,0 +1,117 @@
+"""Accumulator ``voxel_window``: window, grid, range, incremental index, min-motion rule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from labelprop.builtin.accumulator import VoxelWindowAccumulator
+from labelprop.errors import ConfigError, DataError
+from labelprop.geometry import voxel_coords
+
+
+def pose_at(x: float) -> np.ndarray:
+    p = np.eye(4)
+    p[0, 3] = x
+    return p
+
+
+def scan(rng, n=3000, x0=0.0, spread=10.0):
+    return (rng.uniform(-spread, spread, (n, 3)) + [x0, 0, 0]).astype(np.float32)
+
+
+def check_index(acc: VoxelWindowAccumulator) -> None:
+    """Every table maps each live voxel to its own row, and only those."""
+    ref = acc.reference()
+    coords = voxel_coords(ref.points, acc.grid_size)
+    assert len(np.unique(coords, axis=0)) == len(ref)  # one point per voxel
+    for table in acc.index.tables.values():
+        assert len(table) == len(ref)
+        assert (np.diff(table.keys) > 0).all()
+        np.testing.assert_array_equal(np.sort(table.slots), np.arange(len(ref)))
+        np.testing.assert_array_equal(table.keys, table.layout.keys(coords[table.slots]))
+
+
+def test_window_evicts_oldest_and_index_stays_consistent():
+    rng = np.random.default_rng(0)
+    acc = VoxelWindowAccumulator(num_scans=3)
+    acc.index.table((40, 40, 40))  # a second (densifier-size) table kept up to date too
+    for f in range(7):
+        pts = scan(rng, x0=0.5 * f)
+        acc.insert(pts, np.full(len(pts), f % 19), np.ones(len(pts), np.float32), f, pose_at(0.5 * f))
+        check_index(acc)
+        assert acc.frames_in_window == list(range(max(0, f - 2), f + 1))
+        assert set(np.unique(acc.reference().frames)) <= set(acc.frames_in_window)
+    acc.reset()
+    assert len(acc.reference()) == 0
+
+
+def test_newest_point_wins_a_voxel():
+    acc = VoxelWindowAccumulator(num_scans=5)
+    acc.insert(np.float32([[0.01, 0.01, 0.01], [1.0, 1.0, 1.0]]), np.array([8, 9]), np.ones(2, np.float32), 0, np.eye(4))
+    acc.insert(np.float32([[0.04, 0.02, 0.03]]), np.array([12]), np.full(1, 0.7, np.float32), 1, np.eye(4))
+    ref = acc.reference()
+    assert len(ref) == 2
+    row = int(np.flatnonzero(ref.labels == 12)[0])
+    np.testing.assert_allclose(ref.points[row], [0.04, 0.02, 0.03])
+    assert ref.frames[row] == 1 and ref.confidences[row] == pytest.approx(0.7)
+    # evicting frame 0 keeps the voxel that frame 1 took over
+    for f in range(2, 6):
+        acc.insert(np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.float32), f, np.eye(4))
+    ref = acc.reference()
+    assert ref.labels.tolist() == [12]
+    check_index(acc)
+
+
+def test_range_limit_from_the_sensor_and_bad_points():
+    acc = VoxelWindowAccumulator(max_range=75.0)
+    pose = pose_at(100.0)
+    pts = np.float32([[100 + 74.9, 0, 0], [100 + 75.1, 0, 0], [100 - 10, 0, 0], [np.nan, 0, 0], [100, np.inf, 0]])
+    acc.insert(pts, np.array([8, 8, 9, 8, 8]), np.ones(5, np.float32), 0, pose)
+    ref = acc.reference()
+    np.testing.assert_allclose(np.sort(ref.points[:, 0]), [90.0, 174.9], rtol=1e-6)
+    # a scan with every point beyond range inserts nothing but still occupies a window slot
+    acc.insert(np.float32([[1000, 0, 0]]), np.array([8]), np.ones(1, np.float32), 1, pose)
+    assert len(acc.reference()) == 2 and acc.frames_in_window == [0, 1]
+
+
+def test_labels_minus_one_get_zero_confidence_and_mismatch_errors():
+    acc = VoxelWindowAccumulator()
+    acc.insert(np.float32([[0, 0, 0], [1, 1, 1]]), np.array([-1, 8]), np.float32([0.9, 2.0]), 0, np.eye(4))
+    ref = acc.reference()
+    assert dict(zip(ref.labels.tolist(), ref.confidences.tolist())) == {-1: 0.0, 8: 1.0}
+    with pytest.raises(DataError):
+        acc.insert(np.zeros((3, 3), np.float32), np.zeros(2, np.int64), np.zeros(3, np.float32), 1, np.eye(4))
+    with pytest.raises(ConfigError):
+        VoxelWindowAccumulator(num_scans=0)
+
+
+def test_min_motion_replaces_while_standing_still():
+    rng = np.random.default_rng(1)
+    acc = VoxelWindowAccumulator(num_scans=3, min_motion=0.25)
+    xs = [0.0, 1.0, 1.05, 1.1, 1.2, 1.3, 2.3]  # stands still around x=1 for frames 1..5
+    for f, x in enumerate(xs):
+        pts = scan(rng, n=500, x0=x)
+        acc.insert(pts, np.full(len(pts), 8), np.ones(len(pts), np.float32), f, pose_at(x))
+        check_index(acc)
+    # frames 2, 3, 4 each replaced the entry opened at x=1.0; frame 5 (0.3 m from that anchor) opened a new one
+    assert acc.frames_in_window == [4, 5, 6]
+    assert acc.reference().frames.min() >= 4
+    # the 2023 code's bug would drop every other scan while driving: here nothing is dropped at 1 m/frame
+    acc2 = VoxelWindowAccumulator(num_scans=4, min_motion=0.25)
+    for f in range(6):
+        pts = scan(rng, n=200, x0=float(f))
+        acc2.insert(pts, np.full(len(pts), 8), np.ones(len(pts), np.float32), f, pose_at(float(f)))
+    assert acc2.frames_in_window == [2, 3, 4, 5]
+
+
+def test_memory_is_bounded_over_a_long_sequence():
+    rng = np.random.default_rng(2)
+    acc = VoxelWindowAccumulator(num_scans=4)
+    sizes = []
+    for f in range(60):
+        pts = scan(rng, n=2000, x0=0.3 * f)
+        acc.insert(pts, np.full(len(pts), 8), np.ones(len(pts), np.float32), f, pose_at(0.3 * f))
+        sizes.append(acc.memory_bytes())
+    assert max(sizes[30:]) <= 1.1 * sizes[30]  # capacity reached early, then flat
+    check_index(acc)

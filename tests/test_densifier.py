@@ -1,0 +1,97 @@
+"""Densifier ``subvoxel``: the sub-voxel rule and the point sets it builds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from labelprop.builtin.accumulator import VoxelWindowAccumulator
+from labelprop.builtin.densifier import SubvoxelDensifier, selected_voxels
+from labelprop.labelsets import load_label_set
+from labelprop.stages import RunContext
+from labelprop.types import Clusters, ReferenceCloud, Scan
+
+
+def make(**kw) -> SubvoxelDensifier:
+    d = SubvoxelDensifier(**kw)
+    d.bind(RunContext(label_set=load_label_set("semantickitti")))
+    return d
+
+
+def sel_set(cells, sub, cid):
+    c, v = selected_voxels(np.array(cells, np.int64), np.array(sub, np.int64), np.array(cid, np.int64))
+    return {(int(a), *map(int, b)) for a, b in zip(c, v)}
+
+
+def test_subvoxel_rule_selects_exactly_the_expected_voxels():
+    v = [3, -2, 0]
+    # centre sub-voxel: only its voxel
+    assert sel_set([v], [[1, 1, 1]], [0]) == {(0, 3, -2, 0)}
+    # +x face sub-voxel: its voxel and the +x neighbour
+    assert sel_set([v], [[2, 1, 1]], [0]) == {(0, 3, -2, 0), (0, 4, -2, 0)}
+    # (-x, +y) edge sub-voxel: 4 voxels
+    assert sel_set([v], [[0, 2, 1]], [0]) == {(0, 3, -2, 0), (0, 2, -2, 0), (0, 3, -1, 0), (0, 2, -1, 0)}
+    # corner sub-voxel (0, 0, 2): 8 voxels = the 2x2x2 block towards -x, -y, +z
+    expected = {(0, 3 + dx, -2 + dy, 0 + dz) for dx in (0, -1) for dy in (0, -1) for dz in (0, 1)}
+    assert sel_set([v], [[0, 0, 2]], [0]) == expected
+    # two clusters are kept apart, duplicates merged
+    got = sel_set([v, v, v], [[1, 1, 1], [2, 1, 1], [1, 1, 1]], [0, 0, 1])
+    assert got == {(0, 3, -2, 0), (0, 4, -2, 0), (1, 3, -2, 0)}
+
+
+def reference_grid(spacing=0.5, extent=6.0):
+    """Reference points on a regular lattice (cell centres), labels = 8."""
+    ax = np.arange(-extent, extent, spacing) + spacing / 2
+    pts = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+    return pts
+
+
+@pytest.mark.parametrize("use_index", [True, False])
+def test_point_sets_hold_the_selected_voxels_points(use_index):
+    ref_pts = reference_grid()
+    n_ref = len(ref_pts)
+    if use_index:
+        acc = VoxelWindowAccumulator(max_range=1e3)
+        acc.insert(ref_pts, np.full(n_ref, 8), np.ones(n_ref, np.float32), 0, np.eye(4), np.full(n_ref, 0.5, np.float32))
+        ref = acc.reference()
+    else:
+        ref = ReferenceCloud(ref_pts, np.full(n_ref, 8), np.ones(n_ref, np.float32), np.zeros(n_ref, np.int64),
+                             np.full(n_ref, 0.5, np.float32))
+    # current scan: a cluster point at (1.0, 1.0, 1.0) = centre sub-voxel of voxel (0,0,0) (2 m voxels);
+    # a second cluster point at (3.9, 1.0, 1.0): +x face sub-voxel of voxel (1,0,0) -> voxels (1,0,0), (2,0,0);
+    # an unclustered current point in voxel (0,0,0) and one far away
+    cur = np.float32([[1.0, 1.0, 1.0], [3.9, 1.0, 1.0], [0.3, 0.3, 0.3], [-5.0, -5.0, -5.0]])
+    scan = Scan(points=cur, intensity=np.float32([1, 2, 3, 4]), labels=np.array([0, 1, 9, 10]))
+    clusters = Clusters(point_index=np.array([0, 1]), cluster_id=np.array([0, 1]), num_clusters=2)
+    batch = make().densify(cur, scan, clusters, ref)
+    assert batch.num_sets == 2
+    off = batch.offsets
+    ref_vox = np.floor(ref.points / 2.0).astype(int)
+    for b, voxels in enumerate([{(0, 0, 0)}, {(1, 0, 0), (2, 0, 0)}]):
+        s = slice(off[b], off[b + 1])
+        cur_rows = batch.scan_index[s][batch.is_current[s]]
+        ref_rows = batch.reference_index[s][~batch.is_current[s]]
+        expected_ref = {i for i, v in enumerate(map(tuple, ref_vox)) if v in voxels}
+        assert set(ref_rows.tolist()) == expected_ref and len(ref_rows) == len(expected_ref)
+        assert (batch.scan_index[s][~batch.is_current[s]] == -1).all()
+        assert (batch.reference_index[s][batch.is_current[s]] == -1).all()
+        np.testing.assert_array_equal(batch.points[s][~batch.is_current[s]], ref.points[ref_rows])
+        # current first, ground truth for current points, reference labels for reference points
+        assert batch.is_current[s][: len(cur_rows)].all()
+        np.testing.assert_array_equal(batch.labels[s][: len(cur_rows)], scan.labels[cur_rows])
+        assert (batch.labels[s][len(cur_rows):] == 8).all()
+        np.testing.assert_array_equal(batch.intensity[s][: len(cur_rows)], scan.intensity[cur_rows])
+    # set 0 also takes the propagated current point of its voxel (context), not the far one
+    assert set(batch.scan_index[off[0]:off[1]][batch.is_current[off[0]:off[1]]].tolist()) == {0, 2}
+    only_own = make(context_current=False).densify(cur, scan, clusters, ref)
+    assert set(only_own.scan_index[only_own.is_current].tolist()) == {0, 1}
+
+
+def test_no_clusters_and_no_reference_and_z_size():
+    cur = np.float32([[1.0, 1.0, 1.0]])
+    scan = Scan(points=cur)
+    empty = make().densify(cur, scan, Clusters.none(), ReferenceCloud.empty())
+    assert empty.num_sets == 0 and len(empty) == 0
+    first = make().densify(cur, scan, Clusters(np.array([0]), np.array([0]), 1), ReferenceCloud.empty())
+    assert first.num_sets == 1 and first.is_current.all() and first.labels.tolist() == [-1]
+    assert make(z_size=4.0).size.tolist() == [2.0, 2.0, 4.0]

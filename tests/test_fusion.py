@@ -1,0 +1,70 @@
+"""Fuser ``network_override``: the paper's rule, the 2023 confidence rule, overlaps, -1."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from labelprop.builtin.fusion import NetworkOverrideFuser, max_scores_per_point
+from labelprop.errors import ConfigError, DataError
+from labelprop.types import FusedLabels, PointSetBatch, Propagation, SegmentationScores
+
+
+def batch_of(scan_index, lengths):
+    scan_index = np.asarray(scan_index, np.int64)
+    return PointSetBatch(
+        points=np.zeros((len(scan_index), 3), np.float32), lengths=np.asarray(lengths),
+        scan_index=scan_index, reference_index=np.where(scan_index < 0, 0, -1), is_current=scan_index >= 0,
+    )
+
+
+def onehot(rows, c=4):
+    s = np.zeros((len(rows), c), np.float32)
+    for i, (k, v) in enumerate(rows):
+        if k >= 0:
+            s[i, k] = v
+    return SegmentationScores(s)
+
+
+# 5 current points: 0 and 1 propagated (labels 2, 3 with conf 0.9 / 0.2), 2..4 residual.
+PROP = Propagation(np.array([2, 3, -1, -1, -1]), np.float32([0.9, 0.2, 0, 0, 0]))
+# set 0 covers points 0, 2 and a reference point; set 1 covers points 1, 2, 3 (point 2 in both)
+BATCH = batch_of([0, 2, -1, 1, 2, 3], [3, 3])
+SCORES = onehot([(1, 0.25), (0, 0.6), (3, 0.9), (1, 0.28), (1, 0.7), (-1, 0)])
+
+
+def test_override_rule_network_wins_on_covered_points():
+    out = NetworkOverrideFuser().fuse(5, PROP, BATCH, SCORES)
+    # point 0: network (1, 0.25) overrides propagation even with lower confidence (paper)
+    # point 2: per-class max over the two sets: class 0 = 0.6, class 1 = 0.7 -> 1
+    # point 3: "no prediction" (all-zero row) -> stays -1; point 4: in no set -> -1
+    assert out.labels.tolist() == [1, 1, 1, -1, -1]
+    np.testing.assert_allclose(out.confidences, [0.25, 0.28, 0.7, 0, 0])
+    assert out.source.tolist() == [2, 2, 2, 0, 0]
+
+
+def test_confidence_rule_of_the_2023_code():
+    out = NetworkOverrideFuser(rule="confidence", override_threshold=0.3).fuse(5, PROP, BATCH, SCORES)
+    # point 0: 0.25 < threshold and < propagated 0.9 -> propagation kept
+    # point 1: 0.28 >= propagated 0.2 -> network; point 2: residual -> network
+    assert out.labels.tolist() == [2, 1, 1, -1, -1]
+    assert out.source.tolist() == [FusedLabels.SOURCE_PROPAGATION, 2, 2, 0, 0]
+    strong = onehot([(1, 0.35), (0, 0.6), (3, 0.9), (1, 0.28), (1, 0.7), (-1, 0)])
+    out = NetworkOverrideFuser(rule="confidence", override_threshold=0.3).fuse(5, PROP, BATCH, strong)
+    assert out.labels[0] == 1  # above the override threshold the network always wins
+
+
+def test_per_class_maximum_and_empty_batch():
+    covered, fused = max_scores_per_point(3, np.array([2, 0, 2]), np.float32([[0.1, 0.5], [0.3, 0.3], [0.4, 0.2]]))
+    assert covered.tolist() == [0, 2]
+    np.testing.assert_allclose(fused, [[0.3, 0.3], [0.4, 0.5]])
+    empty = batch_of([], np.zeros(0, np.int64))
+    out = NetworkOverrideFuser().fuse(5, PROP, empty, SegmentationScores(np.zeros((0, 4), np.float32)))
+    assert out.labels.tolist() == [2, 3, -1, -1, -1] and out.source.tolist() == [1, 1, 0, 0, 0]
+
+
+def test_errors():
+    with pytest.raises(ConfigError):
+        NetworkOverrideFuser(rule="vote")
+    with pytest.raises(DataError):
+        NetworkOverrideFuser().fuse(5, PROP, BATCH, SegmentationScores(np.zeros((2, 4), np.float32)))

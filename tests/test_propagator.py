@@ -1,0 +1,144 @@
+"""Propagator ``radius_vote`` and the exact radius search it relies on."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from labelprop.builtin.accumulator import VoxelWindowAccumulator
+from labelprop.builtin.propagator import RadiusVotePropagator
+from labelprop.errors import ConfigError
+from labelprop.geometry import CellLayout, KeyTable, brute_force_pairs, radius_pairs, voxel_coords
+from labelprop.labelsets import load_label_set
+from labelprop.stages import RunContext
+from labelprop.types import ReferenceCloud
+
+LS = load_label_set("semantickitti")
+ROAD, BUILDING, CAR = LS.classes.index("road"), LS.classes.index("building"), LS.classes.index("car")
+
+
+def make(**kw) -> RadiusVotePropagator:
+    p = RadiusVotePropagator(**kw)
+    p.bind(RunContext(label_set=LS, seed=0))
+    return p
+
+
+def ref_cloud(points, labels, conf) -> ReferenceCloud:
+    n = len(points)
+    return ReferenceCloud(
+        points=np.asarray(points, np.float32), labels=np.asarray(labels, np.int64),
+        confidences=np.asarray(conf, np.float32), frames=np.zeros(n, np.int64), intensity=np.zeros(n, np.float32),
+    )
+
+
+@pytest.mark.parametrize("use_index", [False, True])
+def test_two_neighbours_exact_weights_and_label(use_index):
+    # query at the origin; road point at 0.10 m (c=1), building point at 0.05 m (c=0.6)
+    # exp kernel: w_road = exp(-0.01/0.09) = 0.8948, w_bld = 0.6*exp(-0.0025/0.09) = 0.5836 -> road wins
+    pts = [[0.10, 0, 0], [0, 0.05, 0]]
+    ref = ref_cloud(pts, [ROAD, BUILDING], [1.0, 0.6])
+    if use_index:
+        acc = VoxelWindowAccumulator(num_scans=5)
+        acc.insert(ref.points, ref.labels, ref.confidences, 0, np.eye(4))
+        ref = acc.reference()
+    p = make()
+    assert p.radius == pytest.approx(0.3 * math.sqrt(math.log(2)))
+    out = p.propagate(ref, np.zeros((1, 3), np.float32))
+    assert out.labels[0] == ROAD
+    # paper confidence: the winner's summed weight (one voter), clipped to 1
+    assert out.confidences[0] == pytest.approx(math.exp(-0.01 / 0.09), rel=1e-5)
+    np.testing.assert_allclose(p.weights(np.float32([1.0, 0.6]), np.float32([0.01, 0.0025])),
+                               [math.exp(-0.01 / 0.09), 0.6 * math.exp(-0.0025 / 0.09)], rtol=1e-6)
+
+
+def test_weights_below_threshold_are_discarded_and_sum():
+    # two building points at 0.2 m with c=1: w = exp(-0.04/0.09) = 0.641 each -> sum 1.28, clipped to 1
+    # one road point at 0.26 m: w = exp(-0.0676/0.09) = 0.472 <= 0.5 -> discarded although closer than 0.3 m
+    ref = ref_cloud([[0.2, 0, 0], [-0.2, 0, 0], [0, 0.26, 0]], [BUILDING, BUILDING, ROAD], [1, 1, 1])
+    out = make().propagate(ref, np.zeros((1, 3), np.float32))
+    assert out.labels[0] == BUILDING and out.confidences[0] == pytest.approx(1.0)
+    ref = ref_cloud([[0, 0.26, 0]], [ROAD], [1])
+    out = make().propagate(ref, np.zeros((1, 3), np.float32))
+    assert out.labels[0] == -1 and out.confidences[0] == 0  # no vote above 0.5
+
+
+def test_pow2_kernel_and_mean_confidence():
+    # 2023 kernel: 2^(-d^2/d_p^2): at d = 0.25, w = 2^(-0.694) = 0.618 > 0.5 (exp kernel: 0.499, discarded)
+    ref = ref_cloud([[0.25, 0, 0]], [ROAD], [1.0])
+    assert make().propagate(ref, np.zeros((1, 3), np.float32)).labels[0] == -1
+    p = make(kernel="pow2", confidence="mean")
+    out = p.propagate(ref, np.zeros((1, 3), np.float32))
+    assert out.labels[0] == ROAD and out.confidences[0] == pytest.approx(1.0)
+    assert p.radius == pytest.approx(0.3)
+
+
+def test_dynamic_majority_yields_minus_one():
+    # two car points outweigh one road point: the winner is dynamic -> not propagated
+    ref = ref_cloud([[0.05, 0, 0], [-0.05, 0, 0], [0, 0.05, 0]], [CAR, CAR, ROAD], [1, 1, 1])
+    out = make().propagate(ref, np.zeros((1, 3), np.float32))
+    assert out.labels[0] == -1 and out.confidences[0] == 0
+    # a static majority still propagates despite a dynamic voter
+    ref = ref_cloud([[0.05, 0, 0], [-0.05, 0, 0], [0, 0.05, 0]], [ROAD, ROAD, CAR], [1, 1, 1])
+    assert make().propagate(ref, np.zeros((1, 3), np.float32)).labels[0] == ROAD
+
+
+def test_unknown_reference_labels_do_not_vote_and_bad_inputs():
+    ref = ref_cloud([[0.01, 0, 0], [0.1, 0, 0]], [-1, ROAD], [1.0, 1.0])
+    q = np.array([[0, 0, 0], [np.nan, 0, 0], [50, 50, 50]], np.float32)
+    out = make().propagate(ref, q)
+    assert out.labels.tolist() == [ROAD, -1, -1]
+    assert len(make().propagate(ref, np.zeros((0, 3), np.float32)).labels) == 0
+    assert (make().propagate(ReferenceCloud.empty(), q).labels == -1).all()
+
+
+@pytest.mark.parametrize("k", [(5, 5, 5), (16, 16, 16), (5, 7, 11)])
+def test_radius_search_equals_brute_force(k):
+    rng = np.random.default_rng(3)
+    grid = 0.05
+    ref = rng.uniform(-1.5, 1.5, (4000, 3)).astype(np.float32)
+    coords = voxel_coords(ref, grid)
+    _, first = np.unique(coords, axis=0, return_index=True)
+    ref, coords = ref[first], coords[first]
+    queries = rng.uniform(-1.7, 1.7, (600, 3)).astype(np.float32)
+    table = KeyTable(CellLayout(k))
+    table.build(coords, np.arange(len(ref)))
+    got = []
+    for rows, pq, slot, d2 in radius_pairs(table, grid, ref, queries, 0.25, max_pairs=5000):  # many chunks
+        got += list(zip(rows[pq].tolist(), slot.tolist()))
+    assert len(got) == len(set(got))  # no duplicates
+    expected = brute_force_pairs(ref, queries, 0.25)
+    # float32 vs float64 distances may disagree only for pairs within 1e-6 m of the radius
+    d = np.linalg.norm(queries[:, None].astype(np.float64) - ref[None].astype(np.float64), axis=-1)
+    ambiguous = {(i, j) for i, j in zip(*np.nonzero(np.abs(d - 0.25) < 1e-6))}
+    assert set(got) - ambiguous == expected - ambiguous
+    assert len(expected) > 1000
+
+
+def test_index_and_fallback_agree_on_random_cloud():
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-3, 3, (5000, 3)).astype(np.float32)
+    labels = rng.integers(8, 19, len(pts))
+    conf = rng.uniform(0.4, 1.0, len(pts)).astype(np.float32)
+    acc = VoxelWindowAccumulator()
+    acc.insert(pts, labels, conf, 0, np.eye(4))
+    ref = acc.reference()
+    q = rng.uniform(-3, 3, (2000, 3)).astype(np.float32)
+    a = make().propagate(ref, q)
+    plain = ref_cloud(ref.points.copy(), ref.labels.copy(), ref.confidences.copy())
+    b = make().propagate(plain, q)
+    c = make(hash_cell="search_voxel").propagate(ref, q)
+    for other in (b, c):
+        np.testing.assert_array_equal(a.labels, other.labels)
+        np.testing.assert_allclose(a.confidences, other.confidences, rtol=1e-5)
+    assert (a.labels >= 0).mean() > 0.2
+
+
+def test_config_errors():
+    with pytest.raises(ConfigError):
+        RadiusVotePropagator(kernel="gauss")
+    with pytest.raises(ConfigError):
+        RadiusVotePropagator(min_weight=0)
+    with pytest.raises(ConfigError):
+        RadiusVotePropagator(d_p=2.0, search_voxel=0.8)
