@@ -5,10 +5,10 @@ defaults:
   - dataset: semantickitti
   - pipeline: labelprop
   - odometry: poses
-  - optional accumulator: voxel_window
-  - optional propagator: radius_vote
-  - optional clusterer: kmeans
-  - optional densifier: subvoxel
+  - accumulator: voxel_window
+  - propagator: radius_vote
+  - clusterer: kmeans
+  - densifier: subvoxel
   - segmenter: ground_truth
   - fuser: network_override
   - _self_
