@@ -64,6 +64,8 @@ def load_segmenter_weights(segmenter: Any, path: Path) -> Dict[str, Any]:
     for key in ("backbone", "num_classes", "label_set", "features"):
         got = meta.get(key)
         if got is not None and expected.get(key) is not None and got != expected[key]:
+            if key == "features" and _dropout_allows(meta, got, expected[key]):
+                continue
             raise ConfigError(
                 f"checkpoint {path} was made with {key}={got!r} but the config has {key}={expected[key]!r}; "
                 "change the config or pick a matching checkpoint"
@@ -73,10 +75,25 @@ def load_segmenter_weights(segmenter: Any, path: Path) -> Dict[str, Any]:
         raise ConfigError(f"checkpoint {path} holds no state_dict")
     if any(k.startswith("network.") for k in state):
         state = {k[len("network."):]: v for k, v in state.items() if k.startswith("network.")}
-    missing, unexpected = segmenter.network.load_state_dict(state, strict=False)
+    try:
+        missing, unexpected = segmenter.network.load_state_dict(state, strict=False)
+    except RuntimeError as err:  # shape mismatches: a network of another size
+        first = str(err).strip().splitlines()
+        raise ConfigError(
+            f"checkpoint {path} does not fit this network ({first[-1].strip() if first else err}); "
+            "check the backbone's size settings"
+        ) from None
     if missing or unexpected:
         raise ConfigError(
             f"checkpoint {path} does not fit this network: missing {sorted(missing)[:5]}, "
             f"unexpected {sorted(unexpected)[:5]}; check the backbone's size settings"
         )
     return meta
+
+
+def _dropout_allows(meta: Dict[str, Any], got: str, wanted: str) -> bool:
+    """A ``reflectivity=dropout`` checkpoint (trained on ``intensity``, half the samples with occupancy in its
+    place) also runs with ``features=occupancy``: on a sensor other than the training one (docs/training.md)."""
+    extra = meta.get("extra") if isinstance(meta.get("extra"), dict) else {}
+    mode = meta.get("reflectivity", extra.get("reflectivity"))
+    return mode == "dropout" and got == "intensity" and wanted == "occupancy"

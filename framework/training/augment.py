@@ -1,0 +1,93 @@
+"""Training augmentations (the paper's: rotation about z, scaling, local Gaussian noise) and reflectivity modes.
+
+Each augmentation is switchable and applied with probability ``probability``
+(0.5, as in the 2023 code), with a generator seeded by ``(seed, draw)``: the
+same draw is augmented the same way in every run, resumed or not.
+
+Reflectivity modes (``data.reflectivity``) map onto the segmenter's single
+input channel (``segmenter.features``):
+
+* ``without`` (default, the paper's choice): ``features=occupancy`` (a constant 1).
+* ``with``: ``features=intensity`` (the reflectivity).
+* ``dropout``: ``features=intensity``; 50 % of the training samples (chosen per
+  draw) get their reflectivity replaced by occupancy (1.0). Validation, on the
+  training sensor, uses reflectivity. At inference, reflectivity is used only
+  when the sensor matches the training sensor (``segmenter.features=intensity``);
+  on another sensor use ``segmenter.features=occupancy``, which a dropout
+  checkpoint accepts (the channel count is the same and the network saw that input).
+* ``null``: keep ``segmenter.features`` as configured (e.g. ``occupancy+intensity``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from labelprop.errors import ConfigError
+from labelprop.training.samples import Sample
+
+REFLECTIVITY_MODES = ("without", "with", "dropout")
+REFLECTIVITY_FEATURES = {"without": "occupancy", "with": "intensity", "dropout": "intensity"}
+
+
+def features_for(reflectivity: Optional[str], configured: str) -> str:
+    """The segmenter ``features`` a reflectivity mode trains with (None keeps ``configured``)."""
+    if reflectivity is None:
+        return configured
+    if reflectivity not in REFLECTIVITY_MODES:
+        raise ConfigError(f"data.reflectivity={reflectivity!r}: choose one of {', '.join(REFLECTIVITY_MODES)} or null")
+    return REFLECTIVITY_FEATURES[reflectivity]
+
+
+@dataclass(frozen=True)
+class Augmentation:
+    """Switches and ranges of the training augmentations.
+
+    Attributes:
+        rotation: rotate about the vertical axis through the set's centroid by
+            ``U[-max_rotation, max_rotation]`` radians.
+        scale: isotropic scaling about the centroid by ``U[scale_min, scale_max]``.
+        noise: per-point Gaussian jitter of std ``noise_sigma`` metres.
+        probability: chance each enabled augmentation is applied to a sample.
+        dropout_probability: with ``reflectivity=dropout``, chance a sample's reflectivity becomes occupancy.
+    """
+
+    rotation: bool = True
+    max_rotation: float = math.pi
+    scale: bool = True
+    scale_min: float = 0.8
+    scale_max: float = 1.2
+    noise: bool = True
+    noise_sigma: float = 0.001
+    probability: float = 0.5
+    dropout_probability: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.probability <= 1.0 or not 0.0 <= self.dropout_probability <= 1.0:
+            raise ConfigError("data.augment.probability and dropout_probability must be in [0, 1]")
+        if self.scale_min <= 0 or self.scale_max < self.scale_min:
+            raise ConfigError(f"data.augment scale range [{self.scale_min}, {self.scale_max}] is invalid")
+
+    def apply(self, sample: Sample, seed: int, draw: int, reflectivity: Optional[str]) -> Sample:
+        """A new, augmented sample; ``sample`` is not modified."""
+        rng = np.random.default_rng([int(seed), 104729, int(draw)])
+        flips = rng.random(4)
+        pts = sample.points.astype(np.float64)
+        centre = pts.mean(axis=0) if len(pts) else np.zeros(3)
+        pts = pts - centre
+        if self.rotation and flips[0] < self.probability:
+            a = rng.uniform(-self.max_rotation, self.max_rotation)
+            c, s = math.cos(a), math.sin(a)
+            pts = pts @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+        if self.scale and flips[1] < self.probability:
+            pts = pts * rng.uniform(self.scale_min, self.scale_max)
+        if self.noise and flips[2] < self.probability:
+            pts = pts + rng.normal(0.0, self.noise_sigma, pts.shape)
+        intensity = sample.intensity
+        if reflectivity == "dropout" and flips[3] < self.dropout_probability:
+            intensity = np.ones_like(intensity)
+        return Sample(points=(pts + centre).astype(np.float32), intensity=intensity, labels=sample.labels,
+                      is_current=sample.is_current, index=sample.index)
