@@ -1,0 +1,197 @@
+"""The ``srunet`` / ``srunet_small`` segmenters: MinkUNet on voxelised point sets."""
+
+from __future__ import annotations
+
+import importlib.resources
+from dataclasses import dataclass
+from pathlib import Path
+from typing import List, Optional, Tuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+import labelprop
+from labelprop.backbone import NetworkSegmenter, input_features
+from labelprop.errors import ConfigError, DataError
+from labelprop.stages import RunContext
+from labelprop.types import PointSetBatch
+from labelprop_srunet.network import DEFAULT_PLANES, MinkUNet, layers_for
+from labelprop_srunet.sparse import KeyLayout, SparseContext, SparseTensor
+
+
+@dataclass
+class VoxelBatch:
+    """A prepared batch (CPU, picklable; moved to the device by ``to_device``).
+
+    Attributes:
+        keys: ``(V,)`` int64 sorted unique packed voxel keys (set index in the key).
+        feats: ``(V, F)`` float32 mean input features of the points in each voxel.
+        inverse: ``(P,)`` int64 voxel row of every input point.
+        axis_bits / batch_bits: the :class:`KeyLayout` of ``keys``.
+        num_sets: ``B``.
+    """
+
+    keys: Tensor
+    feats: Tensor
+    inverse: Tensor
+    axis_bits: int
+    batch_bits: int
+    num_sets: int
+
+    @property
+    def layout(self) -> KeyLayout:
+        return KeyLayout(self.axis_bits, self.batch_bits)
+
+    def sparse_tensor(self) -> SparseTensor:
+        """Stride-1 :class:`SparseTensor` with a fresh kernel-map cache."""
+        ctx = SparseContext(self.layout)
+        ctx.keys[(1, "")] = self.keys
+        return SparseTensor(self.feats, (1, ""), ctx)
+
+
+def voxelize(points: np.ndarray, lengths: np.ndarray, feats: np.ndarray, voxel_size: float, margin: int) -> VoxelBatch:
+    """Centre each set, voxelise at ``voxel_size`` and average features per voxel.
+
+    Args:
+        points: ``(P, 3)`` float xyz, finite. lengths: ``(B,)`` int64 points per set.
+        feats: ``(P, F)`` float32 point features. margin: voxels added around the scene.
+    """
+    num_sets = len(lengths)
+    pts = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float64))
+    set_idx = torch.repeat_interleave(torch.arange(num_sets), torch.from_numpy(np.asarray(lengths, np.int64)))
+    f = torch.from_numpy(np.ascontiguousarray(feats, dtype=np.float32))
+    if len(pts) == 0:
+        return VoxelBatch(torch.zeros(0, dtype=torch.int64), f.reshape(0, f.shape[1]), torch.zeros(0, dtype=torch.int64),
+                          1, KeyLayout.fit(1, max(num_sets, 1)).batch_bits, num_sets)
+    counts = torch.bincount(set_idx, minlength=num_sets).clamp_(min=1).to(torch.float64)
+    means = torch.zeros(num_sets, 3, dtype=torch.float64).index_add_(0, set_idx, pts) / counts[:, None]
+    grid = torch.floor((pts - means[set_idx]) / voxel_size).to(torch.int64)
+    grid -= grid.min(dim=0).values
+    grid += margin
+    layout = KeyLayout.fit(int(grid.max()) + margin, num_sets)
+    keys, inverse = torch.unique(layout.pack(torch.cat([set_idx[:, None], grid], dim=1)), sorted=True, return_inverse=True)
+    vox_counts = torch.bincount(inverse, minlength=len(keys)).to(torch.float32)
+    vfeats = torch.zeros(len(keys), f.shape[1]).index_add_(0, inverse, f) / vox_counts[:, None]
+    return VoxelBatch(keys, vfeats, inverse, layout.axis_bits, layout.batch_bits, num_sets)
+
+
+def shipped_checkpoints() -> List[str]:
+    """Names of the checkpoints shipped as package data (``labelprop_srunet/checkpoints/*.pt``)."""
+    folder = importlib.resources.files("labelprop_srunet") / "checkpoints"
+    if not folder.is_dir():
+        return []
+    return sorted(p.name[:-3] for p in folder.iterdir() if p.name.endswith(".pt"))
+
+
+@labelprop.register("segmenter", "srunet")
+class SRUNetSegmenter(NetworkSegmenter):
+    """SRU-Net (MinkUNet18/34 family) on sparse voxels; torch only.
+
+    Each point set is centred, voxelised at ``voxel_size``; voxel features are the
+    mean of the point features; every input point gets the scores of its voxel.
+
+    Args:
+        voxel_size: voxel edge in metres (0.05 in MinkUNet/3DLabelProp).
+        planes: 8 channel counts, encoder stages 1-4 then decoder stages 1-4.
+        depth: 14, 18 or 34 (residual blocks per stage from MinkUNet14/18/34).
+        layers: 8 explicit block counts (overrides ``depth``).
+        init_dim: stem channels.
+        stem_kernel: stem kernel size (odd).
+        bn_momentum: BatchNorm momentum.
+        features / checkpoint / device: see :class:`labelprop.backbone.NetworkSegmenter`.
+    """
+
+    def __init__(self, voxel_size: float = 0.05, planes: Tuple[int, ...] = DEFAULT_PLANES, depth: int = 18,
+                 layers: Optional[Tuple[int, ...]] = None, init_dim: int = 32, stem_kernel: int = 5,
+                 bn_momentum: float = 0.1, features: str = "occupancy", checkpoint: Optional[str] = None,
+                 device: str = "auto") -> None:
+        super().__init__(features=features, checkpoint=checkpoint, device=device)
+        if not voxel_size > 0:
+            raise ConfigError(f"segmenter.voxel_size={voxel_size!r} must be > 0 (metres)")
+        self.voxel_size = float(voxel_size)
+        self.planes = tuple(int(p) for p in planes)
+        self.layers = layers_for(int(depth), layers)
+        self.depth = int(depth)
+        self.init_dim = int(init_dim)
+        self.stem_kernel = int(stem_kernel)
+        self.bn_momentum = float(bn_momentum)
+        if len(self.planes) != 8:
+            raise ConfigError(f"segmenter.planes needs 8 entries (4 down, 4 up stages), got {list(self.planes)}")
+        if len(self.layers) != 8:
+            raise ConfigError(f"segmenter.layers needs 8 entries (4 down, 4 up stages), got {list(self.layers)}")
+        if self.stem_kernel < 1 or self.stem_kernel % 2 == 0:
+            raise ConfigError(f"segmenter.stem_kernel={self.stem_kernel} must be odd")
+
+    @property
+    def margin(self) -> int:
+        return (max(self.stem_kernel // 2, 1) + 1) << MinkUNet.NUM_LEVELS
+
+    def bind(self, context: RunContext) -> None:
+        """Build the network; a checkpoint whose tensors have other shapes is a ConfigError."""
+        try:
+            super().bind(context)
+        except ConfigError:
+            self.network = None  # a half-built segmenter must not look usable
+            raise
+        except RuntimeError as err:  # older cores: load_state_dict's RuntimeError on size mismatches
+            self.network = None
+            first = next((line.strip() for line in str(err).splitlines() if "size mismatch" in line), str(err)[:200])
+            raise ConfigError(
+                f"checkpoint {self.checkpoint} does not fit this srunet ({first}); "
+                "set planes / layers / init_dim / stem_kernel / features as when it was trained"
+            ) from None
+
+    def build_network(self, num_classes: int, in_channels: int) -> MinkUNet:
+        return MinkUNet(in_channels, num_classes, planes=self.planes, layers=self.layers, init_dim=self.init_dim,
+                        stem_kernel=self.stem_kernel, bn_momentum=self.bn_momentum)
+
+    def prepare(self, batch: PointSetBatch) -> VoxelBatch:
+        """Centre, voxelise, average features. Raises DataError on non-finite input."""
+        points = np.asarray(batch.points)
+        bad = ~np.isfinite(points).all(axis=1)
+        if bad.any():
+            raise DataError(f"srunet: {int(bad.sum())} of {len(points)} points have non-finite coordinates; "
+                            "drop them before segmentation")
+        feats = input_features(batch, self.features)
+        bad = ~np.isfinite(feats).all(axis=1)
+        if bad.any():
+            raise DataError(f"srunet: {int(bad.sum())} of {len(points)} points have non-finite {self.features} "
+                            "features (intensity NaN/inf); clean or drop them")
+        return voxelize(points, batch.lengths, feats, self.voxel_size, self.margin)
+
+    def forward(self, prepared: VoxelBatch) -> Tensor:
+        """``(P, C)`` logits: network scores of each input point's voxel."""
+        if self.network is None:
+            raise ConfigError("segmenter used before bind(): build it through the pipeline")
+        if prepared.keys.numel() == 0:
+            p = self.network.final.weight
+            return p.new_zeros((prepared.inverse.numel(), p.shape[2])) + 0.0 * p.sum()
+        logits = self.network(prepared.sparse_tensor())
+        return logits.index_select(0, prepared.inverse)
+
+    def resolve_checkpoint(self, name: str) -> Path:
+        """``demo`` -> the shipped ``labelprop_srunet/checkpoints/demo.pt``; anything with a
+        path separator or a suffix is a path."""
+        if "/" in name or "\\" in name or Path(name).suffix:
+            return Path(name).expanduser()
+        shipped = shipped_checkpoints()
+        if name not in shipped:
+            raise ConfigError(
+                f"segmenter.checkpoint={name!r} is not a shipped srunet checkpoint "
+                f"(shipped: {', '.join(shipped) or 'none'}); give a path to a .pt/.ckpt file instead"
+            )
+        return Path(str(importlib.resources.files("labelprop_srunet") / "checkpoints" / f"{name}.pt"))
+
+
+@labelprop.register("segmenter", "srunet_small")
+class SRUNetSmallSegmenter(SRUNetSegmenter):
+    """A narrow MinkUNet14-style preset for CPU runs and demos (same args as ``srunet``)."""
+
+    def __init__(self, voxel_size: float = 0.05, planes: Tuple[int, ...] = (16, 32, 64, 64, 64, 64, 48, 48),
+                 depth: int = 14, layers: Optional[Tuple[int, ...]] = None, init_dim: int = 16, stem_kernel: int = 3,
+                 bn_momentum: float = 0.1, features: str = "occupancy", checkpoint: Optional[str] = None,
+                 device: str = "auto") -> None:
+        super().__init__(voxel_size=voxel_size, planes=planes, depth=depth, layers=layers, init_dim=init_dim,
+                         stem_kernel=stem_kernel, bn_momentum=bn_momentum, features=features,
+                         checkpoint=checkpoint, device=device)
