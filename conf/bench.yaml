@@ -4,9 +4,28 @@
 # are passed to it as keyword arguments.
 suites: [geometric, kpconv, srunet]
 options:
-  geometric: {}
-  kpconv: {}
-  srunet: {}
+  geometric:             # the geometric stages on a ~120k-point sequence, vs scipy baselines
+    sequence_root: null  # a SemanticKITTI sequence folder; null: a synthetic street
+    frames: 40
+    num_scans: 20        # N_s
+    baseline_frames: 3   # frames timed with the cKDTree / kmeans2 baselines
+    memory_frames: 1000  # reference-cloud memory at frame 100 vs this frame
+    seed: 0
+  kpconv:                # pyramid + forward (+ train step) on a batch of clusters
+    num_clusters: 20
+    points_per_cluster: 4000
+    device: cpu
+    variants: [kpconv_small, kpconv]
+    repeats: 3
+    backward: true
+    threads: null        # torch threads for the suite (null: unchanged); 1 avoids contention on shared CPUs
+  srunet:                # torch-only sparse conv layer and SRU-Net forward vs spconv 2.3.8 (when importable)
+    num_voxels: 100000
+    device: cpu
+    compare_spconv: true
+    repeats: 5
+    network_repeats: 2
+    threads: null
 
 hydra:
   run:

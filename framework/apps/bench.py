@@ -1,13 +1,14 @@
 """``labelprop-bench``: run benchmark suites (entry-point group ``labelprop.benchmarks``), write bench.json.
 
 Speed goals are checked here, by figures a person reads, never by timed tests.
-A suite is a callable ``run(out_dir: Path, **options) -> dict``; plugins add
+A suite is a callable ``run(**options) -> dict`` (given ``out_dir`` when it takes one); plugins add
 suites the same way they add stages.
 """
 
 from __future__ import annotations
 
 import importlib.metadata
+import inspect
 import logging
 import platform
 import time
@@ -47,8 +48,11 @@ def bench(cfg: DictConfig, registry: Registry) -> Dict[str, Any]:
     for name in wanted:
         options = OmegaConf.to_container(cfg.options.get(name, {}), resolve=True) or {}
         log.info("suite %s %s", name, options)
+        fn = suites[name].load()
+        if "out_dir" in inspect.signature(fn).parameters:
+            options["out_dir"] = str(out)
         t0 = time.perf_counter()
-        figures = suites[name].load()(out_dir=out, **options)
+        figures = fn(**options)
         figures["suite_seconds"] = time.perf_counter() - t0
         result["suites"][name] = figures
         write_json(out / "bench.json", result)  # after each suite: nothing lost if a later one fails

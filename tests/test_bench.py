@@ -1,0 +1,26 @@
+"""labelprop-bench runs every installed suite and writes bench.json (tiny sizes: a smoke run, not a timing)."""
+
+import json
+
+from conftest import run_cli
+
+
+def test_bench_writes_every_suite(tmp_path):
+    run = tmp_path / "bench"
+    res = run_cli([
+        "labelprop-bench", f"hydra.run.dir={run}",
+        "options.geometric={frames: 3, memory_frames: 4, baseline_frames: 1}",
+        "options.kpconv={num_clusters: 2, points_per_cluster: 300, variants: [kpconv_small], repeats: 1, backward: false}",
+        "options.srunet={num_voxels: 3000, compare_spconv: false, repeats: 1, network_repeats: 1}",
+    ], timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    bench = json.loads((run / "bench.json").read_text())
+    assert set(bench["suites"]) == {"geometric", "kpconv", "srunet"}
+    for figures in bench["suites"].values():
+        assert figures["suite_seconds"] > 0
+
+
+def test_unknown_suite_is_one_line(tmp_path):
+    res = run_cli(["labelprop-bench", "suites=[nope]", f"hydra.run.dir={tmp_path}"])
+    assert res.returncode == 1
+    assert "unknown benchmark suite(s) ['nope']; available: geometric, kpconv, srunet" in res.stderr
