@@ -18,7 +18,8 @@ from omegaconf import DictConfig
 from labelprop.registry import Registry
 
 
-def compose(config_name: str, overrides: Sequence[str] = (), registry: Optional[Registry] = None) -> DictConfig:
+def compose(config_name: str, overrides: Sequence[str] = (), registry: Optional[Registry] = None,
+            return_hydra_config: bool = False) -> DictConfig:
     """Compose ``conf/<config_name>.yaml`` with ``overrides`` after discovering plugins."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_module
@@ -32,7 +33,8 @@ def compose(config_name: str, overrides: Sequence[str] = (), registry: Optional[
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
     with initialize_config_module(config_module=CONFIG_PACKAGE, version_base="1.3"):
-        return hydra_compose(config_name=config_name, overrides=list(overrides))
+        return hydra_compose(config_name=config_name, overrides=list(overrides),
+                             return_hydra_config=return_hydra_config)
 
 
 def infer(
