@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Dict, Iterator, Sequence, Tuple
+from typing import Dict, Iterator, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -164,8 +164,16 @@ class KeyTable:
         order = np.argsort(keys, kind="stable")
         keys, slots = keys[order], np.asarray(slots, np.int64)[order]
         pos = np.searchsorted(self.keys, keys)
-        self.keys = np.insert(self.keys, pos, keys)
-        self.slots = np.insert(self.slots, pos, slots)
+        # one merge for both arrays: the new entries land at pos + rank, the old ones fill the rest
+        m, n = len(self.keys), len(keys)
+        at = pos + np.arange(n)
+        old = np.ones(m + n, bool)
+        old[at] = False
+        new_keys = np.empty(m + n, np.int64)
+        new_slots = np.empty(m + n, np.int64)
+        new_keys[at], new_slots[at] = keys, slots
+        new_keys[old], new_slots[old] = self.keys, self.slots
+        self.keys, self.slots = new_keys, new_slots
 
     def remove(self, coords: np.ndarray) -> None:
         """Delete the entries of ``(n, 3)`` voxels (absent ones are ignored)."""
@@ -174,8 +182,9 @@ class KeyTable:
         pos = self.find(self.layout.keys(coords))
         pos = pos[pos >= 0]
         if len(pos):
-            self.keys = np.delete(self.keys, pos)
-            self.slots = np.delete(self.slots, pos)
+            keep = np.ones(len(self.keys), bool)
+            keep[pos] = False
+            self.keys, self.slots = self.keys[keep], self.slots[keep]
 
     def reassign(self, coords: np.ndarray, slots: np.ndarray) -> None:
         """Point the entries of ``(n, 3)`` existing voxels at new ``(n,)`` slots."""
@@ -254,6 +263,227 @@ def expand_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.cumsum(out)
 
 
+@dataclass
+class CellBlock:
+    """One chunk of an exact cell-based radius search (see :func:`radius_blocks`).
+
+    ``k`` queries of each of ``S`` sub-groups share the candidates of their cell's
+    27-cell neighbourhood; candidates of the ``S`` sub-groups are concatenated.
+
+    Attributes:
+        rows: ``(k, S)`` int64 query indices (column ``s`` = sub-group ``s``).
+        cand: ``(Cn,)`` int64 positions in the table (``table.slots[cand]`` are the
+            reference rows), sub-group by sub-group.
+        counts: ``(S,)`` int64 candidates per sub-group (``counts.sum() == Cn``).
+        label_min, label_max: ``(S,)`` int64 smallest and largest of the ``labels``
+            given to :func:`radius_blocks` over the sub-group's *whole* 27-cell
+            neighbourhood (whatever ``columns`` selects); negative labels are ignored
+            (no valid label: ``label_min > label_max``). ``None`` without ``labels``.
+    """
+
+    rows: np.ndarray
+    cand: np.ndarray
+    counts: np.ndarray
+    label_min: Optional[np.ndarray] = None
+    label_max: Optional[np.ndarray] = None
+
+    def owner(self) -> np.ndarray:
+        """``(Cn,)`` int64 sub-group of each candidate."""
+        return np.repeat(np.arange(len(self.counts)), self.counts)
+
+
+@dataclass
+class CellPlan:
+    """Queries grouped by table cell, with the 9 key ranges of each group's 27 cells.
+
+    Attributes:
+        order: ``(N,)`` int64 query indices sorted by cell.
+        starts: ``(g,)`` int64 first position in ``order`` of each group.
+        gcount: ``(g,)`` int64 queries per group.
+        col_lo: ``(g, 9)`` int64 first table position of each column
+            ``(cx + dx, cy + dy, cz - 1 .. cz + 1)``, column index ``3 * (dx + 1) + (dy + 1)``.
+        col_cnt: ``(g, 9)`` int64 table entries of each column.
+    """
+
+    order: np.ndarray
+    starts: np.ndarray
+    gcount: np.ndarray
+    col_lo: np.ndarray
+    col_cnt: np.ndarray
+
+    def subset(self, active: np.ndarray) -> "CellPlan":
+        """The plan of the queries with ``active`` ``(N,)`` bool set (no new searches)."""
+        gid = np.repeat(np.arange(len(self.starts)), self.gcount)
+        keep = active[self.order]
+        order, gid = self.order[keep], gid[keep]
+        if not len(order):
+            z = np.zeros(0, np.int64)
+            return CellPlan(order, z, z, np.zeros((0, 9), np.int64), np.zeros((0, 9), np.int64))
+        first = np.flatnonzero(np.r_[True, gid[1:] != gid[:-1]])
+        groups = gid[first]
+        gcount = np.diff(np.r_[first, len(order)])
+        return CellPlan(order, first, gcount, self.col_lo[groups], self.col_cnt[groups])
+
+
+def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) -> CellPlan:
+    """Group ``queries`` ``(N, 3)`` by the table's cells and find each group's 9 column ranges.
+
+    The table's cells must be at least ``radius`` wide on each axis, so that a
+    query's ball lies in the 27 cells around the query's own cell. Each group's 27
+    cells are 9 contiguous key ranges (one per ``(dx, dy)`` column, ``dz`` in
+    -1..1), looked up with 18 ``searchsorted`` calls on sorted needles.
+    """
+    layout = table.layout
+    cell_m = np.asarray(layout.k, np.float64) * grid
+    if (cell_m < radius - 1e-9).any():
+        raise ValueError(f"radius {radius} exceeds the table's cell {tuple(cell_m)}")
+    q = np.asarray(queries, np.float32).reshape(-1, 3)
+    n = len(q)
+    qcells = layout.cells(voxel_coords(q, grid))
+    qkeys = layout.pack(qcells, np.zeros_like(qcells))
+    order = np.argsort(qkeys, kind="stable")
+    sk = qkeys[order]
+    starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]]) if n else np.zeros(0, np.int64)
+    gcount = np.diff(np.r_[starts, n])
+    gcells = qcells[order[starts]]
+    g = len(starts)
+    col_lo = np.empty((g, 9), np.int64)
+    col_hi = np.empty((g, 9), np.int64)
+    # keys are bit fields (cx, cy, cz, sub): a neighbour cell's key is the group's key plus a constant
+    # (the biased cell coordinates stay inside their fields, see COORD_LIMIT)
+    base = layout.pack(gcells, np.zeros_like(gcells))
+    sb = sum(layout.sub_bits)
+    shift = (sb + layout.cell_bits[2] + layout.cell_bits[1], sb + layout.cell_bits[2], sb)
+    sub_top = (1 << sb) - 1
+    c = 0
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            off = dx * (1 << shift[0]) + dy * (1 << shift[1])
+            col_lo[:, c] = np.searchsorted(table.keys, base + (off - (1 << shift[2])), side="left")
+            col_hi[:, c] = np.searchsorted(table.keys, base + (off + (1 << shift[2]) + sub_top), side="right")
+            c += 1
+    return CellPlan(order, starts, gcount, col_lo, col_hi - col_lo)
+
+
+def _neighbourhood_label_range(
+    table: KeyTable, labels: np.ndarray, col_lo: np.ndarray, col_cnt: np.ndarray
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Smallest and largest non-negative label ``(g,)`` over each group's 9 columns.
+
+    ``labels`` ``(M,)`` int64 in table order. Labels are reduced per table cell first
+    (cells are contiguous runs of the sorted keys); a column spans at most 3 cells,
+    so each group reads 27 cell values instead of all its candidates. Groups without
+    a non-negative label get ``min = int64 max`` and ``max = -1``.
+    """
+    big = np.iinfo(np.int64).max
+    g = len(col_lo)
+    cell_id = table.keys >> sum(table.layout.sub_bits)
+    first = np.flatnonzero(np.r_[True, cell_id[1:] != cell_id[:-1]])
+    cell_max = np.maximum.reduceat(labels, first)
+    cell_min = np.minimum.reduceat(np.where(labels >= 0, labels, big), first)
+    cell_of = np.cumsum(np.r_[True, cell_id[1:] != cell_id[:-1]]) - 1  # (M,) cell index of each position
+    nonempty = col_cnt > 0
+    lo = np.where(nonempty, col_lo, 0)
+    hi = np.where(nonempty, col_lo + col_cnt - 1, 0)
+    c0, c1 = cell_of[lo], cell_of[hi]  # (g, 9), c1 - c0 <= 2
+    cm = np.minimum(c0 + 1, c1)
+    col_max = np.maximum(np.maximum(cell_max[c0], cell_max[cm]), cell_max[c1])
+    col_min = np.minimum(np.minimum(cell_min[c0], cell_min[cm]), cell_min[c1])
+    g_max = np.where(nonempty, col_max, -1).max(axis=1) if g else np.zeros(0, np.int64)
+    g_min = np.where(nonempty, col_min, big).min(axis=1) if g else np.zeros(0, np.int64)
+    return g_min, g_max
+
+
+def radius_blocks(
+    table: KeyTable,
+    grid: float,
+    queries: np.ndarray,
+    radius: float,
+    max_pairs: int = 4_000_000,
+    width: int = 8,
+    columns: Optional[Sequence[int]] = None,
+    labels: Optional[np.ndarray] = None,
+    plan: Optional[CellPlan] = None,
+) -> Iterator[CellBlock]:
+    """Candidate blocks of an exact radius search of ``queries`` ``(N, 3)`` in a :class:`KeyTable`.
+
+    Every reference point within ``radius`` of a query is among the candidates of
+    that query's block column (see :func:`cell_plan` for the cell scheme; pass
+    ``plan`` to reuse one). Groups are split into sub-groups of at most ``width``
+    queries; sub-groups of equal size ``k`` are batched so that the ``k x Cn``
+    query-candidate distances of a block are one dense array of at most about
+    ``max_pairs`` entries.
+
+    ``columns`` (indices ``3 * (dx + 1) + (dy + 1)`` of the 9 columns; default all)
+    restricts the candidates to some columns (4: the query's own column); the
+    search is then exact only for those columns. ``labels`` (``(M,)`` int64 in
+    table order) adds each sub-group's label range over its full neighbourhood.
+    """
+    if len(queries) == 0 or len(table) == 0:
+        return
+    if plan is None:
+        plan = cell_plan(table, grid, queries, radius)
+    order, starts, gcount, col_lo, col_cnt = plan.order, plan.starts, plan.gcount, plan.col_lo, plan.col_cnt
+    g = len(starts)
+    if g == 0:
+        return
+    g_min = g_max = None
+    if labels is not None:
+        g_min, g_max = _neighbourhood_label_range(table, np.asarray(labels, np.int64), col_lo, col_cnt)
+    if columns is not None:
+        sel = np.zeros(9, bool)
+        sel[list(columns)] = True
+        col_cnt = np.where(sel[None, :], col_cnt, 0)
+    gcand = col_cnt.sum(axis=1)  # candidates per group
+    nsub = (gcount + width - 1) // width
+    sub_group = np.repeat(np.arange(g), nsub)
+    first_in_group = np.r_[0, np.cumsum(nsub)[:-1]]
+    sub_rank = np.arange(len(sub_group)) - first_in_group[sub_group]
+    sub_start = starts[sub_group] + sub_rank * width
+    sub_size = np.minimum(width, gcount[sub_group] - sub_rank * width)
+    for k in range(1, width + 1):
+        subs = np.flatnonzero((sub_size == k) & (gcand[sub_group] > 0))
+        if not len(subs):
+            continue
+        grp = sub_group[subs]
+        m = gcand[grp]
+        cum = np.cumsum(m * k)
+        n_chunks = int(cum[-1] // max_pairs) + 1
+        cuts = np.searchsorted(cum, np.arange(1, n_chunks) * max_pairs, side="left") + 1
+        edges = np.unique(np.clip(np.r_[0, cuts, len(subs)], 0, len(subs)))
+        for a, b in zip(edges[:-1].tolist(), edges[1:].tolist()):
+            gs = grp[a:b]
+            cand = expand_ranges(col_lo[gs].ravel(), col_cnt[gs].ravel())
+            rows = order[sub_start[subs[a:b]][None, :] + np.arange(k)[:, None]]
+            if g_min is None:
+                yield CellBlock(rows, cand, m[a:b])
+            else:
+                yield CellBlock(rows, cand, m[a:b], g_min[gs], g_max[gs])
+
+
+def block_sq_dists(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray) -> np.ndarray:
+    """Squared distances ``(k, Cn)`` float32 between a block's queries and its candidates.
+
+    Args:
+        block: the block.
+        queries_t: ``(3, N)`` float32 query coordinates (one contiguous row per axis).
+        cand_t: ``(3, Cn)`` float32 coordinates of the block's candidates.
+
+    Entry ``[j, c]`` is ``|q - p|^2`` for query ``rows[j, owner[c]]`` and candidate
+    ``c``, summed as ``dx^2 + dy^2 + dz^2`` in float32 (the same rounding everywhere).
+    """
+    d2 = None
+    for ax in range(3):
+        diff = np.repeat(queries_t[ax][block.rows], block.counts, axis=1)  # (k, Cn)
+        np.subtract(cand_t[ax][None, :], diff, out=diff)
+        np.multiply(diff, diff, out=diff)
+        if d2 is None:
+            d2 = diff
+        else:
+            d2 += diff
+    return d2
+
+
 def radius_pairs(
     table: KeyTable,
     grid: float,
@@ -267,14 +497,8 @@ def radius_pairs(
     Yields chunks ``(rows (n_c,) int64, pair_row (p,) int64, ref_slot (p,) int64,
     d2 (p,) float32)``: the chunk's query indices, and for every pair with
     ``|q - r| <= radius`` (each exactly once) its position in ``rows``, the
-    reference slot and the squared distance. Queries of a chunk are contiguous in
-    cell order, so per-chunk accumulators stay small and cache-friendly.
-
-    The table's cells must be at least ``radius`` wide on each axis, so that a
-    query's ball lies in the 27 cells around the query's own cell. Queries are
-    grouped by cell; each group's 27 cells are 9 contiguous key ranges (one per
-    ``(dx, dy)`` column, ``dz`` in -1..1), looked up with 18 ``searchsorted`` calls
-    on sorted needles.
+    reference slot and the squared distance. Built on :func:`radius_blocks`
+    (see there for the cell scheme).
 
     Args:
         table: key table over ``ref_points`` rows (``table.slots``).
@@ -284,85 +508,17 @@ def radius_pairs(
         radius: search radius (metres).
         max_pairs: candidate pairs per chunk (memory bound).
     """
-    layout = table.layout
-    cell_m = np.asarray(layout.k, np.float64) * grid
-    if (cell_m < radius - 1e-9).any():
-        raise ValueError(f"radius {radius} exceeds the table's cell {tuple(cell_m)}")
-    n = len(queries)
-    if n == 0 or len(table) == 0:
-        return
-    q = np.asarray(queries, np.float32)
-    qcells = layout.cells(voxel_coords(q, grid))
-    qkeys = layout.pack(qcells, np.zeros_like(qcells))
-    order = np.argsort(qkeys, kind="stable")
-    sk = qkeys[order]
-    starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
-    gcount = np.diff(np.r_[starts, n])
-    gcells = qcells[order[starts]]
-    g = len(starts)
-    # 9 columns per group: [lo key of (cx+dx, cy+dy, cz-1), hi key of (cx+dx, cy+dy, cz+1)]
-    col_lo = np.empty((g, 9), np.int64)
-    col_hi = np.empty((g, 9), np.int64)
-    c = 0
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            lo_cells = gcells + np.array([dx, dy, -1], np.int64)
-            hi_cells = gcells + np.array([dx, dy, 1], np.int64)
-            lo_key, _ = layout.cell_range(lo_cells)
-            _, hi_key = layout.cell_range(hi_cells)
-            col_lo[:, c] = np.searchsorted(table.keys, lo_key, side="left")
-            col_hi[:, c] = np.searchsorted(table.keys, hi_key, side="right")
-            c += 1
-    col_cnt = col_hi - col_lo
-    gcand = col_cnt.sum(axis=1)  # candidates per group
     r2 = np.float32(radius * radius)
     ref = np.asarray(ref_points, np.float32)
-    qT = q.T.copy()  # (3, N) contiguous coordinate rows
-    # split groups into sub-groups of at most `width` queries sharing the group's candidates, then
-    # process sub-groups of equal size k together: the k queries x candidates distances are a dense
-    # (k, C) broadcast instead of gathered pairs
-    width = 8
-    nsub = (gcount + width - 1) // width
-    sub_group = np.repeat(np.arange(g), nsub)
-    first_in_group = np.r_[0, np.cumsum(nsub)[:-1]]
-    sub_rank = np.arange(len(sub_group)) - first_in_group[sub_group]
-    sub_start = starts[sub_group] + sub_rank * width
-    sub_size = np.minimum(width, gcount[sub_group] - sub_rank * width)
-    for k in range(1, width + 1):
-        subs = np.flatnonzero(sub_size == k)
-        if not len(subs):
-            continue
-        grp = sub_group[subs]
-        m = gcand[grp]
-        cum = np.cumsum(m * k)
-        n_chunks = int(cum[-1] // max_pairs) + 1
-        cuts = np.searchsorted(cum, np.arange(1, n_chunks) * max_pairs, side="left") + 1
-        edges = np.unique(np.clip(np.r_[0, cuts, len(subs)], 0, len(subs)))
-        for a, b in zip(edges[:-1].tolist(), edges[1:].tolist()):
-            gs = grp[a:b]
-            mc = m[a:b]
-            cand = expand_ranges(col_lo[gs].ravel(), col_cnt[gs].ravel())
-            if not len(cand):
-                continue
-            cslot = table.slots[cand]
-            cpts = ref[cslot].T.copy()  # (3, C) contiguous rows
-            # (k, S) query rows of these sub-groups, in cell order
-            rows = order[sub_start[subs[a:b]][None, :] + np.arange(k)[:, None]]
-            d2 = None
-            for ax in range(3):
-                diff = np.repeat(qT[ax][rows], mc, axis=1)  # (k, C)
-                np.subtract(cpts[ax][None, :], diff, out=diff)
-                np.multiply(diff, diff, out=diff)
-                if d2 is None:
-                    d2 = diff
-                else:
-                    d2 += diff
-            ncand = d2.shape[1]
-            flat = np.flatnonzero(d2 <= r2)
-            jj = flat // ncand
-            cc = flat - jj * ncand
-            owner = np.repeat(np.arange(b - a), mc)
-            yield rows.ravel(), jj * (b - a) + owner[cc], cslot[cc], d2.ravel()[flat]
+    qT = np.asarray(queries, np.float32).reshape(-1, 3).T.copy()  # (3, N) contiguous coordinate rows
+    for block in radius_blocks(table, grid, queries, radius, max_pairs):
+        cslot = table.slots[block.cand]
+        d2 = block_sq_dists(block, qT, ref[cslot].T.copy())
+        ncand = d2.shape[1]
+        flat = np.flatnonzero(d2 <= r2)
+        jj, cc = np.divmod(flat, ncand)
+        s = len(block.counts)
+        yield block.rows.ravel(), jj * s + block.owner()[cc], cslot[cc], d2.ravel()[flat]
 
 
 def brute_force_pairs(ref_points: np.ndarray, queries: np.ndarray, radius: float) -> set:

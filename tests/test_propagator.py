@@ -142,3 +142,94 @@ def test_config_errors():
         RadiusVotePropagator(min_weight=0)
     with pytest.raises(ConfigError):
         RadiusVotePropagator(d_p=2.0, search_voxel=0.8)
+
+
+def brute_force_vote(prop: RadiusVotePropagator, ref: ReferenceCloud, q: np.ndarray):
+    """The propagation formula by brute force over all (query, reference) pairs: labels, confidences and the
+    per-query margin of the decision (distance of any vote weight to min_weight, and of the two best sums)."""
+    C = LS.num_classes
+    d2 = ((q[:, None, :].astype(np.float64) - ref.points[None].astype(np.float64)) ** 2).sum(-1)
+    w = prop.weights(ref.confidences[None, :].astype(np.float32), d2.astype(np.float32))
+    valid = (ref.labels >= 0)[None, :] & (d2 <= prop.radius ** 2)
+    vote = valid & (w > prop.min_weight)
+    onehot = np.eye(C)[np.maximum(ref.labels, 0)]
+    sums = (np.where(vote, w, 0.0).astype(np.float64)) @ onehot  # (n, C)
+    cnt = vote.astype(np.float64) @ onehot
+    csum = np.where(vote, ref.confidences[None, :], 0.0) @ onehot
+    best = sums.argmax(1)
+    best_w = sums[np.arange(len(q)), best]
+    labels = np.where((best_w > 0) & ~LS.is_dynamic[best], best, -1)
+    if prop.confidence == "sum":
+        conf = np.minimum(best_w, 1.0)
+    else:
+        bc = cnt[np.arange(len(q)), best]
+        conf = np.where(bc > 0, csum[np.arange(len(q)), best] / np.maximum(bc, 1), 0.0)
+    conf = np.where(labels >= 0, conf, 0.0)
+    near_thr = (valid & (np.abs(w - prop.min_weight) < 1e-5)).any(1)
+    top2 = np.sort(sums, axis=1)[:, -2:]
+    near_tie = (top2[:, 1] > 0) & ((top2[:, 1] - top2[:, 0]) < 1e-5)
+    return labels, conf, near_thr | near_tie
+
+
+@pytest.mark.parametrize("kernel,confidence,min_weight", [("exp", "sum", 0.5), ("pow2", "mean", 0.5), ("exp", "mean", 0.5),
+                                                       ("exp", "sum", 0.3), ("pow2", "sum", 0.5)])
+@pytest.mark.parametrize("use_index", [False, True])
+@pytest.mark.parametrize("layout", ["mixed", "regions"])
+def test_propagation_equals_brute_force_vote(kernel, confidence, min_weight, use_index, layout):
+    # mixed confidences (some at or below min_weight: they can never vote), unknown labels, dynamic labels,
+    # a 5 cm grid like the accumulator's and queries in dense and empty regions; max_pairs small -> many blocks
+    rng = np.random.default_rng(11)
+    pts = rng.uniform(-1.2, 1.2, (6000, 3)).astype(np.float32)
+    labels = rng.choice([ROAD, BUILDING, CAR, -1, LS.classes.index("vegetation")], len(pts), p=[.3, .3, .15, .05, .2])
+    conf = rng.choice([1.0, 0.9, 0.6, 0.5, 0.3], len(pts)).astype(np.float32)
+    if layout == "regions":  # one label per 1.2 m slab: most cells see a single label (the propagator's shortcut)
+        slab = np.floor(pts[:, 0] / 1.2).astype(np.int64) % 3
+        labels = np.array([ROAD, BUILDING, CAR])[slab]
+        labels[rng.uniform(size=len(pts)) < 0.02] = -1
+    if use_index:
+        acc = VoxelWindowAccumulator(num_scans=3)
+        acc.insert(pts, labels, conf, 0, np.eye(4))
+        ref = acc.reference()
+    else:
+        ref = ref_cloud(pts, labels, conf)
+    ref = ReferenceCloud(points=ref.points, labels=ref.labels, confidences=ref.confidences, frames=ref.frames,
+                         intensity=ref.intensity, index=ref.index)
+    q = rng.uniform(-1.6, 1.6, (1500, 3)).astype(np.float32)
+    p = make(kernel=kernel, confidence=confidence, min_weight=min_weight, max_pairs=20_000)
+    out = p.propagate(ref, q)
+    exp_labels, exp_conf, ambiguous = brute_force_vote(p, ref, q)
+    sure = ~ambiguous
+    assert sure.mean() > 0.97
+    np.testing.assert_array_equal(out.labels[sure], exp_labels[sure])
+    np.testing.assert_allclose(out.confidences[sure], exp_conf[sure], rtol=1e-5, atol=1e-6)
+    assert (out.labels >= 0).mean() > 0.3 and (out.labels == -1).any()
+
+
+def test_radius_blocks_label_range_and_column_subset():
+    # label_min/max cover the whole 27-cell neighbourhood even when the candidates are the own column only
+    from labelprop.geometry import cell_plan, expand_ranges, radius_blocks
+
+    rng = np.random.default_rng(7)
+    grid = 0.05
+    ref = rng.uniform(-1.5, 1.5, (5000, 3)).astype(np.float32)
+    coords = voxel_coords(ref, grid)
+    _, first = np.unique(coords, axis=0, return_index=True)
+    ref, coords = ref[first], coords[first]
+    table = KeyTable(CellLayout((5, 5, 5)))
+    table.build(coords, np.arange(len(ref)))
+    labels = rng.integers(-1, 3, len(table))  # in table order, -1 ignored
+    queries = rng.uniform(-1.7, 1.7, (800, 3)).astype(np.float32)
+    plan = cell_plan(table, grid, queries, 0.25)
+    seen = 0
+    for block in radius_blocks(table, grid, queries, 0.25, 3000, columns=(4,), labels=labels, plan=plan):
+        for s in range(len(block.counts)):
+            g = int(np.searchsorted(plan.starts, np.flatnonzero(plan.order == block.rows[0, s])[0], side="right") - 1)
+            allc = expand_ranges(plan.col_lo[g], plan.col_cnt[g])
+            own = expand_ranges(plan.col_lo[g, 4:5], plan.col_cnt[g, 4:5])
+            lab = labels[allc]
+            lab = lab[lab >= 0]
+            assert block.label_max[s] == (lab.max() if len(lab) else -1)
+            assert block.label_min[s] == (lab.min() if len(lab) else np.iinfo(np.int64).max)
+            assert set(block.cand[block.owner() == s].tolist()) == set(own.tolist())
+            seen += 1
+    assert seen > 100

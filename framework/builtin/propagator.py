@@ -13,6 +13,15 @@ the point at -1 (residual). Since ``c_i <= 1``, only neighbours with
 ``r = d_p * sqrt(-ln(min_weight))`` (exp; ``log2`` for pow2): 0.25 m for the
 defaults. The radius search is exact (every pair within ``r`` once) and uses
 the accumulator's incremental voxel index when the reference carries one.
+
+Implementation (numpy, exact; see docs/performance.md): the reference is read in
+key-table order; each point gets a prefilter radius ``d^2 < d_p^2 ln(c_i / min_weight)``
+(widened by a rounding margin; the exact float32 test ``w > min_weight`` decides).
+With ``confidence="sum"`` a first pass resolves, from the query's own cell column
+only, the queries whose whole 27-cell neighbourhood holds one voter label ``L``
+and that have ``ceil(1 / min_weight)`` votes that pass for sure: their result is
+``L`` with confidence ``min(sum, 1) = 1``, exactly what the full vote gives. The
+other queries go through the full 27-cell blocks and a per-row ``bincount`` vote.
 """
 
 from __future__ import annotations
@@ -23,7 +32,9 @@ import math
 import numpy as np
 
 from labelprop.errors import ConfigError
-from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, radius_pairs, voxel_coords
+from labelprop.geometry import (
+    CellLayout, KeyTable, VoxelIndex, block_sq_dists, cell_plan, radius_blocks, voxel_coords,
+)
 from labelprop.registry import register
 from labelprop.stages import Propagator
 from labelprop.types import Propagation, ReferenceCloud
@@ -118,35 +129,149 @@ class RadiusVotePropagator(Propagator):
         table.keys, table.slots = keys[order], order.astype(np.int64)
         return table, cell
 
+    def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int):
+        """Reference attributes in table order (one gather per frame, so that a block's
+        candidates, runs of consecutive table positions, are read sequentially).
+
+        Returns ``xyz_t (3, M) float32``; ``r2 (M,) float32``: per-point prefilter radius,
+        the squared distance beyond which its vote cannot pass ``min_weight``, padded by
+        a rounding margin and capped at the search radius (-1 for points that cannot
+        vote: unknown label, ``c <= min_weight``); ``r2_in (M,) float32``: the squared
+        distance within which its vote passes for sure (-1 likewise); ``labels (M,)
+        int64`` (0 where invalid); ``voter_labels (M,) int64`` (-1 where invalid);
+        ``conf (M,) float32``.
+        """
+        slots = table.slots
+        xyz_t = np.take(np.asarray(reference.points, np.float32), slots, axis=0).T.copy()
+        lab = np.take(reference.labels, slots)
+        conf = np.take(reference.confidences, slots).astype(np.float32, copy=False)
+        valid = (lab >= 0) & (lab < num_classes) & (conf > self.min_weight)
+        mw = np.float32(self.min_weight)
+        ratio = np.maximum(conf, mw) / mw  # float32: its rounding (~1e-7) is far inside the margins below
+        logs = np.log(ratio) if self.kernel == "exp" else np.log2(ratio)
+        r2_full = np.float32(self.radius * self.radius)
+        # w = c K(d) > min_weight  <=>  d^2 < d_p^2 log(c / min_weight); the margin (relative 1e-4,
+        # absolute 1e-6 m^2) covers float32 rounding of w, the exact test w > min_weight follows
+        base = logs * np.float32(self.d_p * self.d_p)
+        r2 = np.minimum(base * np.float32(1 + 1e-4) + np.float32(1e-6), r2_full)
+        r2[~valid] = -1.0
+        # inside r2_in a vote passes for sure: w >= min_weight * (1 + 1e-5) before float32 rounding (~3e-7)
+        r2_in = np.minimum(base * np.float32(1 - 1e-4) - np.float32(1e-6), r2_full * np.float32(1 - 1e-6))
+        r2_in[~valid] = -1.0
+        return xyz_t, r2, r2_in, np.where(valid, lab, 0), np.where(valid, lab, -1), conf
+
     def propagate(self, reference: ReferenceCloud, points: np.ndarray) -> Propagation:
-        """``points`` ``(N, 3)`` float32 world frame -> labels ``(N,)`` int64, confidences ``(N,)`` float32."""
+        """``points`` ``(N, 3)`` float32 world frame -> labels ``(N,)`` int64, confidences ``(N,)`` float32.
+
+        Exact: the voters of a point are exactly the reference points with
+        ``|p_i - p_j| <= radius`` and ``w = c_i K(d) > min_weight`` (float32 ``w``
+        as :meth:`weights` computes it); per-class sums accumulate in float64.
+        """
         points = np.asarray(points, np.float32).reshape(-1, 3)
         n = len(points)
         out = Propagation.unlabelled(n)
         if n == 0 or len(reference) == 0 or self.radius <= 0:
             return out
-        num_classes = self.context.label_set.num_classes
+        C = self.context.label_set.num_classes
         finite = np.isfinite(points).all(axis=1)
-        rows = np.flatnonzero(finite)
-        if not len(rows):
+        rows_f = np.flatnonzero(finite)
+        if not len(rows_f):
             return out
         table, grid = self._table(reference)
-        ref_labels = reference.labels
-        ref_conf = reference.confidences.astype(np.float32, copy=False)
+        xyz_t, r2, r2_in, labels, voter_labels, conf = self._sorted_reference(table, reference, C)
+        shortcut = self.confidence == "sum"
+        sure_votes = max(1, math.ceil(1.0 / self.min_weight - 1e-9))  # this many sure votes: sum > 1
         dynamic = self.context.label_set.is_dynamic
-        C = num_classes
-        for chunk_rows, pq, slot, d2 in radius_pairs(
-            table, grid, reference.points, points[rows], self.radius, self.max_pairs
-        ):
-            lab = ref_labels[slot]
-            conf = ref_conf[slot]
-            w = self.weights(conf, d2)
-            ok = np.flatnonzero((w > self.min_weight) & (lab >= 0) & (lab < C))
-            if not len(ok):
-                continue
-            nc = len(chunk_rows)
-            idx = pq[ok] * C + lab[ok]
-            sums = np.bincount(idx, weights=w[ok], minlength=nc * C).reshape(nc, C)
+        queries = points[rows_f]
+        q_t = queries.T.copy()
+        neg_scale = np.float32(-1.0 / (self.d_p * self.d_p))
+        kernel = np.exp if self.kernel == "exp" else np.exp2
+        mw = np.float32(self.min_weight)
+        if shortcut:
+            # pass 1, the query's own column only: a query whose whole neighbourhood holds one voter label L
+            # ("uniform") and that has enough sure votes (d^2 <= r2_in) there is labelled L with confidence
+            # min(sum, 1) = 1, whatever the other candidates add; the others go through the full pass
+            done = np.zeros(len(rows_f), bool)
+            plan = cell_plan(table, grid, queries, self.radius)
+            for block in radius_blocks(table, grid, queries, self.radius, self.max_pairs, columns=(4,),
+                                       labels=voter_labels, plan=plan):
+                uniform = block.label_min == block.label_max  # (s,)
+                if not uniform.any():
+                    continue
+                cand = block.cand
+                d2 = block_sq_dists(block, q_t, np.take(xyz_t, cand, axis=1))
+                seg = np.r_[0, np.cumsum(block.counts)[:-1]]
+                sure = np.add.reduceat(d2 <= np.take(r2_in, cand)[None, :], seg, axis=1, dtype=np.int32)
+                rj, rs = np.nonzero(uniform[None, :] & (sure >= sure_votes))
+                if not len(rj):
+                    continue
+                lab_r = block.label_max[rs]
+                hit = block.rows[rj, rs]
+                done[hit] = True
+                ok_r = ~dynamic[lab_r]
+                sel = rows_f[hit[ok_r]]
+                out.labels[sel] = lab_r[ok_r]
+                out.confidences[sel] = 1.0
+            plan = plan.subset(~done)  # the same queries' indices: rows stay valid for rows_f and q_t
+        else:
+            plan = cell_plan(table, grid, queries, self.radius)
+        for block in radius_blocks(table, grid, queries, self.radius, self.max_pairs, plan=plan):
+            cand = block.cand
+            d2 = block_sq_dists(block, q_t, np.take(xyz_t, cand, axis=1))  # (k, Cn)
+            r2_c = np.take(r2, cand)
+            conf_c = np.take(conf, cand)
+            code_c = block.owner() * C + np.take(labels, cand)  # (Cn,) sub-group * C + label
+            k, s = block.rows.shape
+            nc = k * s
+            resolved = None
+            if shortcut:
+                # sub-groups whose possible voters all carry one label L ("uniform") and rows with enough
+                # sure votes need no weights: the label is L and the clipped summed weight is 1
+                seg = np.r_[0, np.cumsum(block.counts)[:-1]]
+                vl = np.take(voter_labels, cand)
+                lmax = np.maximum.reduceat(vl, seg)
+                lmin = np.minimum.reduceat(np.where(vl >= 0, vl, C), seg)
+                uniform = lmin == lmax  # (s,)
+                if uniform.any():
+                    sure = np.add.reduceat(d2 <= np.take(r2_in, cand)[None, :], seg, axis=1, dtype=np.int32)
+                    resolved = uniform[None, :] & (sure >= sure_votes)  # (k, s)
+                    if resolved.any():
+                        rj, rs = np.nonzero(resolved)
+                        lab_r = lmax[rs]
+                        ok_r = ~dynamic[lab_r]
+                        sel = rows_f[block.rows[rj[ok_r], rs[ok_r]]]
+                        out.labels[sel] = lab_r[ok_r]
+                        out.confidences[sel] = 1.0
+                    else:
+                        resolved = None
+            sums = np.zeros((k, s, C), np.float64)
+            csum = np.zeros((k, s, C), np.float64) if self.confidence == "mean" else None
+            cnt = np.zeros((k, s, C), np.int64) if self.confidence == "mean" else None
+            for j in range(k):  # row j of the block: its bins are sums[j] (sub-group, label)
+                if resolved is None:
+                    cc = np.flatnonzero(d2[j] <= r2_c)
+                elif resolved[j].all():
+                    continue
+                else:
+                    open_c = np.repeat(~resolved[j], block.counts)  # candidates of unresolved sub-groups
+                    cc = np.flatnonzero((d2[j] <= r2_c) & open_c)
+                if not len(cc):
+                    continue
+                # the same float32 operations as weights(): conf * K(-(d2 / d_p^2))
+                w = np.take(d2[j], cc)
+                np.multiply(w, neg_scale, out=w)
+                kernel(w, out=w)
+                cj = np.take(conf_c, cc)
+                np.multiply(cj, w, out=w)
+                idx = np.take(code_c, cc)
+                keep = w > mw
+                if not keep.all():
+                    idx, w, cj = idx[keep], w[keep], cj[keep]
+                sums[j] = np.bincount(idx, weights=w, minlength=s * C).reshape(s, C)
+                if csum is not None:
+                    csum[j] = np.bincount(idx, weights=cj, minlength=s * C).reshape(s, C)
+                    cnt[j] = np.bincount(idx, minlength=s * C).reshape(s, C)
+            sums = sums.reshape(nc, C)
             best = sums.argmax(axis=1)
             pick = np.arange(nc), best
             best_w = sums[pick]
@@ -154,10 +279,10 @@ class RadiusVotePropagator(Propagator):
             if self.confidence == "sum":
                 cval = np.minimum(best_w, 1.0)
             else:
-                csum = np.bincount(idx, weights=conf[ok], minlength=nc * C).reshape(nc, C)[pick]
-                cnt = np.bincount(idx, minlength=nc * C).reshape(nc, C)[pick]
-                cval = np.where(cnt > 0, csum / np.maximum(cnt, 1), 0.0)
-            sel = rows[chunk_rows[good]]
+                csum_b = csum.reshape(nc, C)[pick]
+                cnt_b = cnt.reshape(nc, C)[pick]
+                cval = np.where(cnt_b > 0, csum_b / np.maximum(cnt_b, 1), 0.0)
+            sel = rows_f[block.rows.ravel()[good]]
             out.labels[sel] = best[good]
             out.confidences[sel] = cval[good].astype(np.float32)
         return out
