@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from labelprop.builtin.kiss_icp import KissIcpOdometry, degenerate_reason, rigid_delta, usable_timestamps
 from labelprop.builtin.noisy_poses import NoisyPoses

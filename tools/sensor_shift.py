@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Dict, List
 
 from labelprop.api import infer
-from labelprop.metrics import format_table
 from labelprop.registry import Registry
 
 log = logging.getLogger("labelprop.sensor_shift")
@@ -32,9 +31,8 @@ SENSORS = ["hdl64", "sk32", "hdl32", "pandar64", "solid_state"]
 # method -> (pipeline, segmenter, checkpoint)
 METHODS = {
     "3DLabelProp (KPConv)": ("labelprop", "kpconv_small", "demo"),
-    "3DLabelProp (SRU-Net)": ("labelprop", "srunet_small", "demo"),
     "single-scan (SRU-Net)": ("single_scan", "srunet_small", "demo_single_scan"),
-    "pseudo-dense (SRU-Net)": ("pseudo_dense", "srunet_small", "demo"),
+    "pseudo-dense (KPConv)": ("pseudo_dense", "kpconv_small", "demo"),
 }
 
 

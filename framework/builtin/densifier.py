@@ -111,7 +111,6 @@ class SubvoxelDensifier(Densifier):
     def densify(self, points: np.ndarray, scan: Scan, clusters: Clusters, reference: ReferenceCloud) -> PointSetBatch:
         """``points`` ``(N, 3)`` world frame -> one point set per non-empty cluster."""
         points = np.asarray(points, np.float32).reshape(-1, 3)
-        n = len(points)
         if clusters.num_clusters == 0 or not len(clusters.point_index):
             return _empty_batch(scan, reference)
         index = reference.index

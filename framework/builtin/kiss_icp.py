@@ -18,7 +18,6 @@
 from __future__ import annotations
 
 import logging
-import math
 from typing import Optional, Tuple
 
 import numpy as np
