@@ -83,7 +83,7 @@ def pictures(out: Path, name: str, frame, label_set, sensor: str) -> Dict[str, o
 def main(argv: List[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
-    parser.add_argument("--frames", type=int, default=12, help="frames per sensor (default 12)")
+    parser.add_argument("--frames", type=int, default=8, help="frames per sensor (default 8)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     out = Path(args.out)
