@@ -60,6 +60,37 @@ def register(kind: str, name: str) -> Callable[[type], type]:
     return tag
 
 
+def preset(base: type, kind: str, name: str, class_name: str, doc: str = "", **defaults: Any) -> type:
+    """A registered subclass of ``base`` that only changes constructor defaults (a preset, no YAML).
+
+    Assign the result to ``class_name`` in ``base``'s module so that the config
+    node's ``_target_`` imports it::
+
+        KPConvSmall = preset(KPConv, "segmenter", "kpconv_small", "KPConvSmall", first_features_dim=32)
+
+    The preset's signature (hence its Hydra config node) shows the new defaults.
+    """
+    sig = inspect.signature(base.__init__)
+    unknown = sorted(set(defaults) - set(sig.parameters))
+    if unknown:
+        raise PluginError(f"preset {kind} {name!r}: {base.__name__} has no argument(s) {unknown}")
+    params = [p.replace(default=defaults[p.name]) if p.name in defaults else p for p in sig.parameters.values()]
+
+    def __init__(self: Any, *args: Any, **kwargs: Any) -> None:
+        bound = new_sig.bind(self, *args, **kwargs)
+        bound.apply_defaults()
+        base.__init__(*bound.args, **bound.kwargs)
+
+    new_sig = sig.replace(parameters=params)
+    __init__.__signature__ = new_sig  # type: ignore[attr-defined]
+    __init__.__annotations__ = dict(getattr(base.__init__, "__annotations__", {}))
+    __init__.__module__ = base.__module__
+    namespace = {"__init__": __init__, "__module__": base.__module__, "__qualname__": class_name,
+                 "__doc__": doc or f"``{name}``: {base.__name__} with defaults {defaults}."}
+    cls = type(class_name, (base,), namespace)
+    return register(kind, name)(cls)
+
+
 @dataclass(frozen=True)
 class Entry:
     """One registered implementation."""
@@ -208,7 +239,7 @@ def config_node(cls: type) -> type:
     """
     sig = inspect.signature(cls.__init__)
     try:
-        hints = typing.get_type_hints(cls.__init__)
+        hints = typing.get_type_hints(cls.__init__, vars(sys.modules[cls.__init__.__module__]))
     except Exception:  # names imported locally: retry with typing's names, else untyped fields
         try:
             module = sys.modules.get(cls.__module__)

@@ -139,3 +139,39 @@ def test_config_node_from_signature():
     inst = node()
     assert inst.a == "???" and inst.b == 0.5 and inst.c is None and inst.d == [1, 2] and inst.e == 3
     assert fields["b"].type is float
+
+
+def test_preset_changes_only_defaults():
+    import dataclasses
+    import sys
+    import types
+
+    from labelprop.registry import preset
+
+    module = types.ModuleType("preset_demo_module")
+    sys.modules["preset_demo_module"] = module
+    try:
+        class Base(Segmenter):
+            def __init__(self, width: int = 128, depth: int = 4, name: str = "x") -> None:
+                self.width, self.depth, self.name = width, depth, name
+
+            def segment(self, batch):
+                raise NotImplementedError
+
+        Base.__module__ = module.__name__
+        Base.__init__.__module__ = module.__name__
+        module.Base = Base
+        small = preset(Base, "segmenter", "base_small", "BaseSmall", width=32)
+        module.BaseSmall = small
+        assert small().width == 32 and small().depth == 4 and small(width=8).width == 8
+        assert small(16, 2).depth == 2
+        node = config_node(small)()
+        assert node._target_ == "preset_demo_module.BaseSmall" and node.width == 32 and node.depth == 4
+        assert {f.name: f.type for f in dataclasses.fields(node)}["width"] is int
+        registry = Registry()
+        registry.add_module(module, "demo-dist")
+        assert registry.get("segmenter", "base_small").cls is small
+        with pytest.raises(PluginError, match=r"preset segmenter 'bad': Base has no argument\(s\) \['widht'\]"):
+            preset(Base, "segmenter", "bad", "Bad", widht=3)
+    finally:
+        del sys.modules["preset_demo_module"]

@@ -11,7 +11,7 @@ import torch
 
 from labelprop.backbone import NetworkSegmenter, input_features
 from labelprop.errors import ConfigError
-from labelprop.registry import register
+from labelprop.registry import preset, register
 from labelprop.stages import RunContext
 from labelprop.types import PointSetBatch
 
@@ -170,35 +170,9 @@ class KPConvSegmenter(NetworkSegmenter):
         return path
 
 
-@register("segmenter", "kpconv_small")
-class KPConvSmallSegmenter(KPConvSegmenter):
-    """``kpconv`` with a narrow width (``first_features_dim=32``) and tighter caps: CPU and demo preset.
-
-    Same layout, kernel and radii as ``kpconv``; only the defaults differ.
-    """
-
-    def __init__(
-        self,
-        features: str = "occupancy",
-        checkpoint: Optional[str] = None,
-        device: str = "auto",
-        first_subsampling_dl: float = 0.06,
-        conv_radius: float = 2.5,
-        kp_extent: float = 1.2,
-        num_kernel_points: int = 15,
-        kp_influence: str = "linear",
-        aggregation: str = "sum",
-        first_features_dim: int = 32,
-        use_batch_norm: bool = True,
-        batch_norm_momentum: float = 0.02,
-        neighbor_limits: Tuple[int, ...] = (30, 30, 30, 30, 30),
-        kernel_seed: int = 0,
-        neighbor_workers: int = -1,
-    ) -> None:
-        super().__init__(
-            features=features, checkpoint=checkpoint, device=device, first_subsampling_dl=first_subsampling_dl,
-            conv_radius=conv_radius, kp_extent=kp_extent, num_kernel_points=num_kernel_points,
-            kp_influence=kp_influence, aggregation=aggregation, first_features_dim=first_features_dim,
-            use_batch_norm=use_batch_norm, batch_norm_momentum=batch_norm_momentum,
-            neighbor_limits=neighbor_limits, kernel_seed=kernel_seed, neighbor_workers=neighbor_workers,
-        )
+KPConvSmallSegmenter = preset(
+    KPConvSegmenter, "segmenter", "kpconv_small", "KPConvSmallSegmenter",
+    doc="``kpconv`` with a narrow width (``first_features_dim=32``) and tighter caps: CPU and demo preset. "
+        "Same layout, kernel and radii as ``kpconv``; only the defaults differ.",
+    first_features_dim=32, neighbor_limits=(30, 30, 30, 30, 30),
+)

@@ -12,6 +12,7 @@ import torch
 from torch import Tensor
 
 import labelprop
+from labelprop.registry import preset
 from labelprop.backbone import NetworkSegmenter, input_features
 from labelprop.errors import ConfigError, DataError
 from labelprop.stages import RunContext
@@ -184,14 +185,8 @@ class SRUNetSegmenter(NetworkSegmenter):
         return Path(str(importlib.resources.files("labelprop_srunet") / "checkpoints" / f"{name}.pt"))
 
 
-@labelprop.register("segmenter", "srunet_small")
-class SRUNetSmallSegmenter(SRUNetSegmenter):
-    """A narrow MinkUNet14-style preset for CPU runs and demos (same args as ``srunet``)."""
-
-    def __init__(self, voxel_size: float = 0.05, planes: Tuple[int, ...] = (16, 32, 64, 64, 64, 64, 48, 48),
-                 depth: int = 14, layers: Optional[Tuple[int, ...]] = None, init_dim: int = 16, stem_kernel: int = 3,
-                 bn_momentum: float = 0.1, features: str = "occupancy", checkpoint: Optional[str] = None,
-                 device: str = "auto") -> None:
-        super().__init__(voxel_size=voxel_size, planes=planes, depth=depth, layers=layers, init_dim=init_dim,
-                         stem_kernel=stem_kernel, bn_momentum=bn_momentum, features=features,
-                         checkpoint=checkpoint, device=device)
+SRUNetSmallSegmenter = preset(
+    SRUNetSegmenter, "segmenter", "srunet_small", "SRUNetSmallSegmenter",
+    doc="A narrow MinkUNet14-style preset for CPU runs and demos (same args as ``srunet``).",
+    planes=(16, 32, 64, 64, 64, 64, 48, 48), depth=14, init_dim=16, stem_kernel=3,
+)
