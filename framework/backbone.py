@@ -20,8 +20,9 @@ Importing this module imports torch; the core's ``__init__`` does not.
 from __future__ import annotations
 
 import abc
+import importlib.resources
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, ClassVar, List, Optional
 
 import numpy as np
 import torch
@@ -50,6 +51,14 @@ def input_features(batch: PointSetBatch, mode: str) -> np.ndarray:
     return inten if mode == "intensity" else np.concatenate([ones, inten], axis=1)
 
 
+def shipped_checkpoints(package: str) -> List[str]:
+    """Names of the checkpoints shipped in ``<package>/checkpoints/*.pt``."""
+    folder = importlib.resources.files(package) / "checkpoints"
+    if not folder.is_dir():
+        return []
+    return sorted(p.name[:-3] for p in folder.iterdir() if p.name.endswith(".pt"))
+
+
 def feature_dim(mode: str) -> int:
     return {"occupancy": 1, "intensity": 1, "occupancy+intensity": 2}[mode]
 
@@ -68,6 +77,10 @@ class NetworkSegmenter(Segmenter):
     """
 
     network: Optional[torch.nn.Module] = None
+    checkpoint_package: ClassVar[Optional[str]] = None
+    """Package whose ``checkpoints/*.pt`` are the shipped checkpoints (e.g. ``labelprop_kpconv``)."""
+    checkpoint_label: ClassVar[str] = "segmenter"
+    """How error messages name the backbone."""
 
     def __init__(self, features: str = "occupancy", checkpoint: Optional[str] = None, device: str = "auto") -> None:
         if features not in FEATURE_MODES:
@@ -94,8 +107,21 @@ class NetworkSegmenter(Segmenter):
         return _move(prepared, device)
 
     def resolve_checkpoint(self, name: str) -> Path:
-        """Map a checkpoint name (e.g. ``demo``) to a file; default: treat it as a path."""
-        return Path(name)
+        """Map ``segmenter.checkpoint`` to a file.
+
+        A value with a path separator or a suffix is a path. A plain name (``demo``) is a
+        checkpoint shipped as ``<checkpoint_package>/checkpoints/<name>.pt``; an unknown one
+        is a ConfigError listing the shipped names.
+        """
+        if "/" in name or "\\" in name or Path(name).suffix or self.checkpoint_package is None:
+            return Path(name).expanduser()
+        shipped = shipped_checkpoints(self.checkpoint_package)
+        if name not in shipped:
+            raise ConfigError(
+                f"segmenter.checkpoint={name!r} is not a shipped {self.checkpoint_label} checkpoint; shipped: "
+                f"{', '.join(shipped) or '(none)'}; or give a path to a .pt/.ckpt file"
+            )
+        return Path(str(importlib.resources.files(self.checkpoint_package) / "checkpoints" / f"{name}.pt"))
 
     # ----- provided -------------------------------------------------------------------
     @property

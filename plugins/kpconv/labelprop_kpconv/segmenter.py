@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.resources
 import logging
-from pathlib import Path
-from typing import List, Optional, Tuple
+from typing import Optional, Tuple
 
 import torch
 
@@ -23,14 +21,6 @@ log = logging.getLogger(__name__)
 
 DEFAULT_LIMITS: Tuple[int, ...] = (40, 40, 40, 40, 40)
 """Neighbour caps per level (a fixed choice; see ``pyramid.calibrate_neighbor_limits``)."""
-
-
-def shipped_checkpoints() -> List[str]:
-    """Names of the checkpoints shipped in ``labelprop_kpconv/checkpoints/``."""
-    root = importlib.resources.files("labelprop_kpconv") / "checkpoints"
-    if not root.is_dir():
-        return []
-    return sorted(p.name[:-3] for p in root.iterdir() if p.name.endswith(".pt"))
 
 
 @register("segmenter", "kpconv")
@@ -61,6 +51,9 @@ class KPConvSegmenter(NetworkSegmenter):
         neighbor_workers: threads per KD-tree query in :meth:`prepare` (-1: all cores;
             use 1 inside DataLoader workers).
     """
+
+    checkpoint_package = "labelprop_kpconv"
+    checkpoint_label = "KPConv"
 
     def __init__(
         self,
@@ -155,19 +148,6 @@ class KPConvSegmenter(NetworkSegmenter):
         if prepared.num_input_points == 0 or prepared.points[0].shape[0] == 0:
             return prepared.features.new_zeros((prepared.num_input_points, self.network.num_classes))
         return self.network(prepared).index_select(0, prepared.projection)
-
-    def resolve_checkpoint(self, name: str) -> Path:
-        """``demo`` -> ``labelprop_kpconv/checkpoints/demo.pt``; a name with a separator or suffix is a path."""
-        if "/" in name or "\\" in name or Path(name).suffix:
-            return Path(name).expanduser()
-        path = Path(str(importlib.resources.files("labelprop_kpconv") / "checkpoints" / f"{name}.pt"))
-        if not path.is_file():
-            names = shipped_checkpoints()
-            raise ConfigError(
-                f"segmenter.checkpoint={name!r} is not a shipped KPConv checkpoint; shipped: "
-                f"{', '.join(names) if names else '(none yet)'}; or give a path to a .pt/.ckpt file"
-            )
-        return path
 
 
 KPConvSmallSegmenter = preset(

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.resources
 from dataclasses import dataclass
-from pathlib import Path
-from typing import List, Optional, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 import torch
@@ -77,14 +75,6 @@ def voxelize(points: np.ndarray, lengths: np.ndarray, feats: np.ndarray, voxel_s
     return VoxelBatch(keys, vfeats, inverse, layout.axis_bits, layout.batch_bits, num_sets)
 
 
-def shipped_checkpoints() -> List[str]:
-    """Names of the checkpoints shipped as package data (``labelprop_srunet/checkpoints/*.pt``)."""
-    folder = importlib.resources.files("labelprop_srunet") / "checkpoints"
-    if not folder.is_dir():
-        return []
-    return sorted(p.name[:-3] for p in folder.iterdir() if p.name.endswith(".pt"))
-
-
 @labelprop.register("segmenter", "srunet")
 class SRUNetSegmenter(NetworkSegmenter):
     """SRU-Net (MinkUNet18/34 family) on sparse voxels; torch only.
@@ -102,6 +92,9 @@ class SRUNetSegmenter(NetworkSegmenter):
         bn_momentum: BatchNorm momentum.
         features / checkpoint / device: see :class:`labelprop.backbone.NetworkSegmenter`.
     """
+
+    checkpoint_package = "labelprop_srunet"
+    checkpoint_label = "srunet"
 
     def __init__(self, voxel_size: float = 0.05, planes: Tuple[int, ...] = DEFAULT_PLANES, depth: int = 18,
                  layers: Optional[Tuple[int, ...]] = None, init_dim: int = 32, stem_kernel: int = 5,
@@ -170,19 +163,6 @@ class SRUNetSegmenter(NetworkSegmenter):
             return p.new_zeros((prepared.inverse.numel(), p.shape[2])) + 0.0 * p.sum()
         logits = self.network(prepared.sparse_tensor())
         return logits.index_select(0, prepared.inverse)
-
-    def resolve_checkpoint(self, name: str) -> Path:
-        """``demo`` -> the shipped ``labelprop_srunet/checkpoints/demo.pt``; anything with a
-        path separator or a suffix is a path."""
-        if "/" in name or "\\" in name or Path(name).suffix:
-            return Path(name).expanduser()
-        shipped = shipped_checkpoints()
-        if name not in shipped:
-            raise ConfigError(
-                f"segmenter.checkpoint={name!r} is not a shipped srunet checkpoint "
-                f"(shipped: {', '.join(shipped) or 'none'}); give a path to a .pt/.ckpt file instead"
-            )
-        return Path(str(importlib.resources.files("labelprop_srunet") / "checkpoints" / f"{name}.pt"))
 
 
 SRUNetSmallSegmenter = preset(
