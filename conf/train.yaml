@@ -46,6 +46,9 @@ data:
     noise_sigma: 0.001
     probability: 0.5
     dropout_probability: 0.5     # reflectivity=dropout: share of samples whose reflectivity becomes occupancy
+  crop:                          # training crops of large samples (single scans, pseudo-dense clouds)
+    radius: null                 # metres; null: whole samples (KPConv's SemanticKITTI in_radius: 4.0)
+    max_points: 20000            # keep at most this many points, the nearest to the centre
 
 optim:
   lr: 0.005                      # paper (SemanticKITTI)

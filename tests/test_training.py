@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from labelprop.errors import ConfigError
-from labelprop.training.augment import Augmentation
+from labelprop.training.augment import Augmentation, Crop
 from labelprop.training.losses import lovasz_softmax, training_loss
 from labelprop.training.module import TrainingDiverged
 from labelprop.training.run import sample_specs, train
@@ -243,6 +243,37 @@ def test_augmentation_seeded_switchable_and_reflectivity_dropout():
     dropped = [np.all(aug.apply(s, 0, d, "dropout").intensity == 1.0) for d in range(200)]
     assert 0.35 < np.mean(dropped) < 0.65
     assert not any(np.all(aug.apply(s, 0, d, "with").intensity == 1.0) for d in range(20))
+
+
+def test_crop_keeps_a_ball_around_a_point_of_the_draws_class():
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-20, 20, size=(5000, 3)).astype(np.float32)
+    labels = np.where(pts[:, 0] > 15, 3, 0).astype(np.int64)  # class 3: a thin slab at x > 15
+    labels[:50] = -1
+    s = Sample(points=pts, intensity=np.arange(5000, dtype=np.float32), labels=labels, is_current=np.ones(5000, bool))
+    crop = Crop(radius=4.0, max_points=100000)
+    for draw in range(10):
+        c = crop.apply(s, 0, draw, target_class=3)
+        rows = c.intensity.astype(np.int64)  # intensity carried each point's row: the crop is a subset
+        assert np.array_equal(pts[rows], c.points) and np.array_equal(labels[rows], c.labels)
+        # the crop is exactly the 4 m ball around some point of class 3
+        ball_of = [set(np.flatnonzero(np.square(pts - pts[i]).sum(1) <= 16.0)) for i in np.flatnonzero(labels == 3)]
+        assert set(rows.tolist()) in ball_of
+    assert np.array_equal(crop.apply(s, 0, 4, 3).points, crop.apply(s, 0, 4, 3).points)  # seeded by (seed, draw)
+    capped = Crop(radius=100.0, max_points=300).apply(s, 0, 0, None)
+    assert len(capped.points) == 300
+    assert Crop().apply(s, 0, 0, 3) is s  # disabled by default
+    with pytest.raises(ConfigError, match="crop.radius"):
+        Crop(radius=0.0)
+
+
+def test_single_scan_training_with_crops(seq, tmp_path, registry):
+    metrics = _train(seq, tmp_path, registry, "data.crop.radius=3.0", "data.crop.max_points=200", "trainer.max_steps=2",
+                     mode="single_scan")
+    assert metrics["train_samples"] == 5 and np.isfinite(metrics["train_loss"])
+    with pytest.raises(ConfigError, match="crop.max_points"):
+        _train(seq, tmp_path, registry, "data.crop.radius=3.0", "data.crop.max_points=0", "trainer.max_steps=1",
+               mode="single_scan", run="bad")
 
 
 def test_reflectivity_with_trains_on_intensity(seq, tmp_path, registry):

@@ -91,3 +91,53 @@ class Augmentation:
             intensity = np.ones_like(intensity)
         return Sample(points=(pts + centre).astype(np.float32), intensity=intensity, labels=sample.labels,
                       is_current=sample.is_current, index=sample.index)
+
+
+@dataclass(frozen=True)
+class Crop:
+    """Spherical training crops of large samples (KPConv's input spheres).
+
+    Whole scans and pseudo-dense clouds (100k-2M points) are far larger than a
+    densified cluster; training a point backbone on them costs 10-100x a cluster
+    step. With ``radius`` set, each training draw keeps the points within
+    ``radius`` metres of a centre point, at most ``max_points`` of them (the
+    nearest), as KPConv trains on SemanticKITTI (``in_radius``). The centre is a
+    random point of the draw's class under balanced sampling (so rare classes are
+    seen), else a random labelled point. Validation and inference see whole samples.
+
+    Attributes:
+        radius: sphere radius in metres; None disables cropping.
+        max_points: cap on the points of a crop (the nearest to the centre are kept).
+    """
+
+    radius: Optional[float] = None
+    max_points: int = 20000
+
+    def __post_init__(self) -> None:
+        if self.radius is not None and not self.radius > 0:
+            raise ConfigError(f"data.crop.radius={self.radius}: must be > 0 metres, or null for no cropping")
+        if self.max_points < 1:
+            raise ConfigError(f"data.crop.max_points={self.max_points}: must be >= 1")
+
+    @property
+    def enabled(self) -> bool:
+        return self.radius is not None
+
+    def apply(self, sample: Sample, seed: int, draw: int, target_class: Optional[int] = None) -> Sample:
+        """The crop of ``sample`` for this draw (``sample`` itself when disabled or empty)."""
+        n = len(sample.points)
+        if not self.enabled or n == 0:
+            return sample
+        rng = np.random.default_rng([int(seed), 15485863, int(draw)])
+        labels = np.asarray(sample.labels)
+        pool = np.flatnonzero(labels == target_class) if target_class is not None else np.zeros(0, np.int64)
+        if not len(pool):
+            pool = np.flatnonzero(labels >= 0)
+        centre = sample.points[pool[rng.integers(len(pool))] if len(pool) else rng.integers(n)]
+        d2 = np.square(sample.points - centre).sum(axis=1)
+        keep = np.flatnonzero(d2 <= np.float32(self.radius) ** 2)
+        if len(keep) > self.max_points:
+            keep = keep[np.argpartition(d2[keep], self.max_points - 1)[: self.max_points]]
+            keep.sort()
+        return Sample(points=sample.points[keep], intensity=sample.intensity[keep], labels=labels[keep],
+                      is_current=sample.is_current[keep], index=sample.index)

@@ -21,7 +21,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from labelprop.errors import ConfigError
-from labelprop.training.augment import Augmentation
+from labelprop.training.augment import Augmentation, Crop
 from labelprop.training.sampling import ClassIndex, DrawSampler
 from labelprop.training.samples import Sample, SampleSpec, SampleStore, concat_samples, load_or_generate
 
@@ -41,6 +41,7 @@ class DataOptions:
     val_max_samples: Optional[int] = None
     reflectivity: Optional[str] = "without"
     augment: Augmentation = field(default_factory=Augmentation)
+    crop: Crop = field(default_factory=Crop)
     cache: bool = True
     cache_dir: str = ".cache/labelprop/samples"
     progress: bool = True
@@ -55,17 +56,24 @@ class DataOptions:
 
 
 class TrainDraws(Dataset):
-    """Map-style dataset indexed by ``(draw, sample_index)``; augments and applies reflectivity dropout."""
+    """Map-style dataset indexed by ``(draw, sample_index)``; crops (optional), augments and applies
+    reflectivity dropout. ``sampler`` tells each draw's target class (the crop centre's class)."""
 
-    def __init__(self, store: SampleStore, augment: Augmentation, seed: int, reflectivity: Optional[str]) -> None:
+    def __init__(self, store: SampleStore, augment: Augmentation, seed: int, reflectivity: Optional[str],
+                 crop: Optional[Crop] = None, sampler: Optional[DrawSampler] = None) -> None:
         self.store, self.augment, self.seed, self.reflectivity = store, augment, int(seed), reflectivity
+        self.crop, self.sampler = crop or Crop(), sampler
 
     def __len__(self) -> int:
         return len(self.store)
 
     def __getitem__(self, item: Any) -> Sample:
-        draw, index = item
-        return self.augment.apply(self.store.get(int(index)), self.seed, int(draw), self.reflectivity)
+        draw, index = int(item[0]), int(item[1])
+        sample = self.store.get(index)
+        if self.crop.enabled:
+            target = self.sampler.class_of(draw) if self.sampler is not None else None
+            sample = self.crop.apply(sample, self.seed, draw, target)
+        return self.augment.apply(sample, self.seed, draw, self.reflectivity)
 
 
 class EvalSamples(Dataset):
@@ -191,8 +199,10 @@ class LabelpropDataModule(pl.LightningDataModule):
         start = 0
         if self.trainer is not None:  # after a resume: the batches already trained are skipped
             start = int(self.trainer.global_step) * int(self.trainer.accumulate_grad_batches)
-        dataset = TrainDraws(self.train_store, self.options.augment, self.seed, self.options.reflectivity)
-        return self._loader(dataset, self.options.batch_size, self.train_sampler(start))
+        sampler = self.train_sampler(start)
+        o = self.options
+        dataset = TrainDraws(self.train_store, o.augment, self.seed, o.reflectivity, crop=o.crop, sampler=sampler)
+        return self._loader(dataset, o.batch_size, sampler)
 
     def val_indices(self) -> np.ndarray:
         """Validation samples of this rank: all (or ``val_max_samples`` evenly spaced), sharded by rank."""

@@ -101,12 +101,19 @@ class DrawSampler(Sampler):
         g = np.asarray(batches, np.int64)[:, None]
         return ((g * self.world_size + self.rank) * self.batch_size + np.arange(self.batch_size)).reshape(-1)
 
+    def class_of(self, draw: int) -> Optional[int]:
+        """The class draw ``draw`` is for under balanced sampling (None: uniform)."""
+        if self.mode == "uniform":
+            return None
+        present = self.class_index.present
+        return int(present[int(draw) % len(present)])
+
     def sample_of(self, draw: int) -> int:
         rng = np.random.default_rng([self.seed, 7919, int(draw)])
-        if self.mode == "uniform":
+        target = self.class_of(draw)
+        if target is None:
             return int(rng.integers(self.num_samples))
-        present = self.class_index.present
-        members = self.class_index.members[int(present[draw % len(present)])]
+        members = self.class_index.members[target]
         return int(members[rng.integers(len(members))])
 
     def __iter__(self) -> Iterator[Tuple[int, int]]:
