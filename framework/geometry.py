@@ -186,6 +186,45 @@ class KeyTable:
             keep[pos] = False
             self.keys, self.slots = self.keys[keep], self.slots[keep]
 
+    def box_query(self, lo: np.ndarray, hi: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Table positions of the voxels in the cells that cover grid boxes.
+
+        Args:
+            lo, hi: ``(S, 3)`` int64 inclusive grid-coordinate corners of ``S`` boxes.
+
+        Returns:
+            ``(pos (T,) int64, counts (S,) int64)``: the positions of every entry whose
+            cell intersects each box, box by box. They are exactly the box's voxels
+            when the box edges lie on cell edges (:meth:`aligned`); otherwise the
+            caller filters by coordinates. Each cell column ``(cx, cy)`` of a box is
+            one key range (z is the fastest cell axis), found by two searches.
+        """
+        lo = np.asarray(lo, np.int64).reshape(-1, 3)
+        hi = np.asarray(hi, np.int64).reshape(-1, 3)
+        s = len(lo)
+        if s == 0 or not len(self.keys):
+            return np.zeros(0, np.int64), np.zeros(s, np.int64)
+        layout = self.layout
+        clo, chi = layout.cells(lo), layout.cells(hi)
+        nx, ny = chi[:, 0] - clo[:, 0] + 1, chi[:, 1] - clo[:, 1] + 1
+        ncol = nx * ny
+        box = np.repeat(np.arange(s), ncol)
+        r = np.arange(len(box)) - np.repeat(np.cumsum(ncol) - ncol, ncol)
+        # keys are bit fields (cx, cy, cz, sub): column (cx + i, cy + j) of a box is its first column's
+        # key range shifted by a constant (see cell_plan)
+        sb = sum(layout.sub_bits)
+        shift_x, shift_y = sb + layout.cell_bits[2] + layout.cell_bits[1], sb + layout.cell_bits[2]
+        first_lo = layout.cell_range(clo)[0]
+        first_hi = layout.cell_range(np.column_stack([clo[:, :2], chi[:, 2]]))[1]
+        step = ((r // ny[box]) << shift_x) + ((r % ny[box]) << shift_y)
+        a = np.searchsorted(self.keys, first_lo[box] + step, side="left")
+        cnt = np.searchsorted(self.keys, first_hi[box] + step, side="right") - a
+        return expand_ranges(a, cnt), np.bincount(box, weights=cnt, minlength=s).astype(np.int64)
+
+    def aligned(self, box_size: Sequence[int]) -> bool:
+        """True when boxes of ``box_size`` grid voxels starting at multiples of it are unions of cells."""
+        return all(int(b) % int(k) == 0 for b, k in zip(box_size, self.layout.k))
+
     def reassign(self, coords: np.ndarray, slots: np.ndarray) -> None:
         """Point the entries of ``(n, 3)`` existing voxels at new ``(n,)`` slots."""
         if not len(coords):
@@ -229,6 +268,10 @@ class VoxelIndex:
             tab.build(coords, slots)
             self.tables[k] = tab
         return tab
+
+    def any_table(self, k: Tuple[int, int, int]) -> KeyTable:
+        """The first table built (the owner's primary), else the table for cells of ``k``."""
+        return next(iter(self.tables.values())) if self.tables else self.table(k)
 
     def insert(self, coords: np.ndarray, slots: np.ndarray) -> None:
         for tab in self.tables.values():

@@ -95,3 +95,21 @@ def test_no_clusters_and_no_reference_and_z_size():
     first = make().densify(cur, scan, Clusters(np.array([0]), np.array([0]), 1), ReferenceCloud.empty())
     assert first.num_sets == 1 and first.is_current.all() and first.labels.tolist() == [-1]
     assert make(z_size=4.0).size.tolist() == [2.0, 2.0, 4.0]
+
+
+@pytest.mark.parametrize("voxel_size,z_size", [(2.0, 0.0), (2.0, 4.0), (1.9, 0.7), (0.3, 0.0)])
+def test_indexed_reference_rows_equal_brute_force(voxel_size, z_size):
+    # the accumulator's 0.25 m table serves every voxel size: aligned (2 m = 8 cells) and not (1.9 m, 0.7 m)
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-9, 9, size=(20000, 3)).astype(np.float32)
+    acc = VoxelWindowAccumulator(max_range=1e3)
+    acc.insert(pts, np.zeros(len(pts), np.int64), np.ones(len(pts), np.float32), 0, np.eye(4))
+    ref = acc.reference()
+    dens = make(voxel_size=voxel_size, z_size=z_size)
+    cells, _ = dens._voxelise(ref.points, ref.index)
+    voxels = np.unique(cells[rng.choice(len(cells), 40)], axis=0)
+    rows, counts = dens._reference_rows(ref, voxels)
+    owner = np.repeat(np.arange(len(voxels)), counts)
+    got = set(zip(owner.tolist(), rows.tolist()))
+    expected = {(i, r) for i, v in enumerate(map(tuple, voxels)) for r in np.flatnonzero((cells == v).all(1)).tolist()}
+    assert got == expected and len(rows) == len(expected)

@@ -238,7 +238,6 @@ def run(
     memory = {}
     if memory_frames > 0:
         acc = VoxelWindowAccumulator(num_scans=num_scans)
-        acc.index.table(acc.index.cells_for([2.0] * 3))  # the densifier's table is maintained too
         t_ins: List[float] = []
         # the street repeats every 30 m and the ego drives 1 m per frame: scan f + 30 equals scan f in the
         # sensor frame (static parts), so 30 generated scans, shifted along the road, make any length

@@ -46,12 +46,19 @@ def selected_voxels(cells: np.ndarray, sub: np.ndarray, cluster: np.ndarray) -> 
     """
     if not len(cells):
         return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
-    occ = np.unique(np.column_stack([cluster, cells, sub]), axis=0)  # occupied sub-voxels per cluster
-    cid, vox, s = occ[:, 0], occ[:, 1:4], occ[:, 4:7]
+    # one int64 key per (cluster, voxel, sub-voxel), so that np.unique sorts 1-D keys (np.unique(axis=0)
+    # sorts rows, ~5x slower); C-order keys sort like the rows (cluster, x, y, z) would
+    lo = cells.min(axis=0) - 1  # room for the -1 / +1 neighbours
+    dims = (int(cluster.max()) + 1,) + tuple(int(v) for v in cells.max(axis=0) - lo + 2)
+    c = (cells - lo).T
+    occ = np.unique(np.ravel_multi_index((cluster, c[0], c[1], c[2], sub @ np.array([9, 3, 1])), dims + (27,)))
+    cid, vx, vy, vz, sv = np.unravel_index(occ, dims + (27,))
+    s = np.column_stack([sv // 9, (sv // 3) % 3, sv % 3])
     offsets = _BITS[None, :, :] * (s[:, None, :] - 1)  # (U, 8, 3)
-    nb = (vox[:, None, :] + offsets).reshape(-1, 3)
-    sel = np.unique(np.column_stack([np.repeat(cid, 8), nb]), axis=0)
-    return sel[:, 0], sel[:, 1:4]
+    nb = (np.column_stack([vx, vy, vz])[:, None, :] + offsets).reshape(-1, 3)
+    sel = np.unique(np.ravel_multi_index((np.repeat(cid, 8), nb[:, 0], nb[:, 1], nb[:, 2]), dims))
+    sid, sx, sy, sz = np.unravel_index(sel, dims)
+    return sid.astype(np.int64), np.column_stack([sx, sy, sz]).astype(np.int64) + lo
 
 
 @register("densifier", "subvoxel")
@@ -90,21 +97,34 @@ class SubvoxelDensifier(Densifier):
         return cells, np.clip(np.floor((t - cells) * 3).astype(np.int64), 0, 2)
 
     def _reference_rows(self, reference: ReferenceCloud, cells: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """Reference rows in each voxel of ``cells`` ``(S, 3)``: ``(rows (T,), counts (S,))``."""
+        """Reference rows in each voxel of ``cells`` ``(S, 3)``: ``(rows (T,), counts (S,))``.
+
+        With the accumulator's index, the rows come from its existing key table (the
+        propagator's, 0.25 m cells): each voxel is a box of that table's cells, one
+        key range per cell column, so no table at the densifier's size is maintained.
+        """
         index = reference.index
         if not len(reference) or not len(cells):
             return np.zeros(0, np.int64), np.zeros(len(cells), np.int64)
-        table = index.table(index.cells_for(self.size)) if isinstance(index, VoxelIndex) else None
-        if table is not None and len(table) == len(reference):
-            lo_key, hi_key = table.layout.cell_range(cells)
-        else:  # no incremental index: a one-off table (sort of the whole reference)
-            table = KeyTable(CellLayout((1, 1, 1)))
-            keys = pack_keys(self._voxelise(reference.points, None)[0])
-            order = np.argsort(keys, kind="stable")
-            table.keys, table.slots = keys[order], order.astype(np.int64)
-            lo_key = hi_key = pack_keys(cells)
-        lo = np.searchsorted(table.keys, lo_key, side="left")
-        hi = np.searchsorted(table.keys, hi_key, side="right")
+        if isinstance(index, VoxelIndex):
+            k = np.asarray(index.cells_for(self.size), np.int64)  # voxel size in grid voxels
+            table = index.any_table(tuple(int(v) for v in k))
+            if len(table) == len(reference):
+                pos, counts = table.box_query(cells * k, cells * k + (k - 1))
+                rows = table.slots[pos]
+                if not table.aligned(k):  # the cells overhang the voxel: keep the voxel's own points
+                    owner = np.repeat(np.arange(len(cells)), counts)
+                    g = voxel_coords(reference.points[rows], index.grid)
+                    inside = (np.floor_divide(g, k) == cells[owner]).all(axis=1)
+                    rows, counts = rows[inside], np.bincount(owner[inside], minlength=len(cells)).astype(np.int64)
+                return rows, counts
+        # no incremental index: a one-off table (sort of the whole reference)
+        table = KeyTable(CellLayout((1, 1, 1)))
+        keys = pack_keys(self._voxelise(reference.points, None)[0])
+        order = np.argsort(keys, kind="stable")
+        table.keys, table.slots = keys[order], order.astype(np.int64)
+        lo = np.searchsorted(table.keys, pack_keys(cells), side="left")
+        hi = np.searchsorted(table.keys, pack_keys(cells), side="right")
         counts = hi - lo
         return table.slots[expand_ranges(lo, counts)], counts
 
@@ -119,22 +139,27 @@ class SubvoxelDensifier(Densifier):
         set_of_sel, sel_cells = selected_voxels(cells_c, sub_c, clusters.cluster_id)
         b = clusters.num_clusters
 
+        # the distinct selected voxels (clusters share neighbour voxels): each is looked up once
+        sel_keys = pack_keys(sel_cells)
+        uniq, first, inv = np.unique(sel_keys, return_index=True, return_inverse=True)
         # current points
         if self.context_current:
             finite = np.flatnonzero(np.isfinite(points).all(axis=1))
             ck = pack_keys(self._voxelise(points[finite], index)[0])
-            order = np.argsort(ck, kind="stable")
-            ck_sorted = ck[order]
-            sk = pack_keys(sel_cells)
-            lo = np.searchsorted(ck_sorted, sk, side="left")
-            cnt = np.searchsorted(ck_sorted, sk, side="right") - lo
-            cur_rows = finite[order[expand_ranges(lo, cnt)]]
+            pos = np.minimum(np.searchsorted(uniq, ck), len(uniq) - 1)
+            hit = np.flatnonzero(uniq[pos] == ck)
+            grouped = hit[np.argsort(pos[hit], kind="stable")]  # ascending rows inside each voxel
+            n_u = np.bincount(pos[hit], minlength=len(uniq))
+            cnt = n_u[inv]
+            cur_rows = finite[grouped[expand_ranges((np.cumsum(n_u) - n_u)[inv], cnt)]]
             cur_set = np.repeat(set_of_sel, cnt)
         else:
             o = np.argsort(clusters.cluster_id, kind="stable")
             cur_rows, cur_set = pidx[o], clusters.cluster_id[o]
         # reference points
-        ref_rows, rcnt = self._reference_rows(reference, sel_cells)
+        rows_u, rcnt_u = self._reference_rows(reference, sel_cells[first])
+        rcnt = rcnt_u[inv]
+        ref_rows = rows_u[expand_ranges((np.cumsum(rcnt_u) - rcnt_u)[inv], rcnt)]
         ref_set = np.repeat(set_of_sel, rcnt)
 
         n_cur = np.bincount(cur_set, minlength=b)
