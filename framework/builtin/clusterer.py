@@ -1,7 +1,7 @@
 """Clusterer ``kmeans``: seeded, vectorised K-means on the residual points.
 
 k-means++ initialisation (a loop over the K_c centres, vectorised over points),
-then Lloyd iterations (numpy, float32) on the ``(R, K)`` distance matrix until the assignment
+then Lloyd iterations (numpy, float64, one matrix product per iteration) until the assignment
 stops changing or ``max_iterations``. Empty clusters are re-seeded with the
 point farthest from its centre. Fewer residual points than K_c gives at most
 one cluster per distinct point; no residual point gives ``Clusters.none()``.
@@ -34,20 +34,16 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
         idx = rng.integers(r) if total <= 0 else int(np.searchsorted(np.cumsum(d2), rng.random() * total))
         centres[c] = x[min(idx, r - 1)]
         d2 = np.minimum(d2, ((x - centres[c]) ** 2).sum(1))
-    xf = x.astype(np.float32)
-    cols = [np.ascontiguousarray(xf[:, d]) for d in range(xf.shape[1])]
-    cf = centres.astype(np.float32)
+    cf = centres
     assign = np.full(r, -1, np.int64)
     rows = np.arange(r)
-    buf = np.empty((r, k), np.float32)
+    cols = [np.ascontiguousarray(x[:, d]) for d in range(x.shape[1])]
     for _ in range(max(1, int(max_iterations))):
-        # (R, K) squared distances, one coordinate at a time (elementwise, single-threaded)
-        dist = np.zeros((r, k), np.float32)
-        for d, col in enumerate(cols):
-            np.subtract(col[:, None], cf[None, :, d], out=buf)
-            np.multiply(buf, buf, out=buf)
-            dist += buf
-        new = dist.argmin(axis=1)
+        # argmin_c |x - c|^2 = argmin_c (|c|^2 - 2 x.c): one (R, D) x (D, K) product instead of D broadcast
+        # passes over the (R, K) matrix (float64 on centred points: no cancellation worth a wrong centre)
+        score = x @ (-2.0 * cf.T)
+        score += (cf * cf).sum(axis=1)
+        new = score.argmin(axis=1)
         if np.array_equal(new, assign):
             break
         assign = new
@@ -55,12 +51,12 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
         nonempty = counts > 0
         for d, col in enumerate(cols):
             sums = np.bincount(assign, weights=col, minlength=k)
-            cf[nonempty, d] = (sums[nonempty] / counts[nonempty]).astype(np.float32)
+            cf[nonempty, d] = sums[nonempty] / counts[nonempty]
         empty = np.flatnonzero(~nonempty)
         if len(empty):  # re-seed empty clusters with the worst-fitted points
-            err = dist[rows, assign]
+            err = score[rows, assign] + np.einsum("ij,ij->i", x, x)
             far = np.argsort(-err)[: len(empty)]
-            cf[empty[: len(far)]] = xf[far]
+            cf[empty[: len(far)]] = x[far]
     return assign
 
 
