@@ -16,7 +16,7 @@ boundary. Conventions used throughout:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -262,18 +262,25 @@ class SegmentationScores:
 
     scores: np.ndarray
 
+    def labels_and_confidences(self) -> Tuple[np.ndarray, np.ndarray]:
+        """``(P,)`` int64 argmax (-1 for all-zero rows) and ``(P,)`` float32 top score, in one pass."""
+        if not len(self.scores):
+            return np.zeros(0, np.int64), np.zeros(0, np.float32)
+        best = self.scores.argmax(axis=1)
+        conf = np.take_along_axis(self.scores, best[:, None], axis=1)[:, 0].astype(np.float32)
+        labels = best.astype(np.int64)
+        labels[conf <= 0] = -1
+        return labels, conf
+
     @property
     def labels(self) -> np.ndarray:
         """``(P,)`` int64 argmax, -1 for all-zero rows."""
-        if not len(self.scores):
-            return np.zeros(0, np.int64)
-        labels = self.scores.argmax(axis=1).astype(np.int64)
-        labels[self.scores.max(axis=1) <= 0] = -1
-        return labels
+        return self.labels_and_confidences()[0]
 
     @property
     def confidences(self) -> np.ndarray:
-        return self.scores.max(axis=1).astype(np.float32) if len(self.scores) else np.zeros(0, np.float32)
+        """``(P,)`` float32 top score."""
+        return self.labels_and_confidences()[1]
 
 
 @dataclass

@@ -18,6 +18,7 @@ from typing import Tuple
 import numpy as np
 
 from labelprop.errors import ConfigError, DataError
+from labelprop.geometry import expand_ranges, take_rows
 from labelprop.registry import register
 from labelprop.stages import Fuser
 from labelprop.types import FusedLabels, PointSetBatch, Propagation, SegmentationScores
@@ -29,15 +30,22 @@ def max_scores_per_point(
     """Per-class maximum of ``scores`` ``(P, C)`` grouped by ``index`` ``(P,)`` in ``[0, num_points)``.
 
     Returns ``(covered (K,) int64 point ids, fused (K, C) float32)``. Vectorised:
-    one sort and one ``np.maximum.reduceat``.
+    one sort, a row copy for points in one set, ``np.maximum.reduceat`` over the others.
     """
     if len(index) == 0:
         return np.zeros(0, np.int64), np.zeros((0, scores.shape[1] if scores.ndim == 2 else 0), np.float32)
     order = np.argsort(index, kind="stable")
     sorted_index = index[order]
     starts = np.flatnonzero(np.r_[True, sorted_index[1:] != sorted_index[:-1]])
-    fused = np.maximum.reduceat(scores[order], starts, axis=0)
-    return sorted_index[starts], fused.astype(np.float32, copy=False)
+    size = np.diff(np.r_[starts, len(index)])
+    # most points lie in one set: copy their rows, reduce only the points covered several times
+    fused = take_rows(np.asarray(scores, np.float32), order[starts])
+    multi = np.flatnonzero(size > 1)
+    if len(multi):
+        rows = expand_ranges(starts[multi], size[multi])
+        fused[multi] = np.maximum.reduceat(take_rows(np.asarray(scores, np.float32), order[rows]),
+                                           np.r_[0, np.cumsum(size[multi])[:-1]], axis=0)
+    return sorted_index[starts], fused
 
 
 @register("fuser", "network_override")
@@ -68,8 +76,7 @@ class NetworkOverrideFuser(Fuser):
         if len(batch) and batch.scan_index is not None:
             on_scan = batch.scan_index >= 0
             covered, fused = max_scores_per_point(num_points, batch.scan_index[on_scan], scores.scores[on_scan])
-            net = SegmentationScores(fused)
-            net_labels, net_conf = net.labels, net.confidences
+            net_labels, net_conf = SegmentationScores(fused).labels_and_confidences()
             has_pred = net_labels >= 0
             if self.rule == "override":
                 take = has_pred
