@@ -5,7 +5,8 @@
 suites: [geometric, kpconv, srunet]
 options:
   geometric:             # the geometric stages on a ~120k-point sequence, vs scipy baselines
-    sequence_root: null  # a SemanticKITTI sequence folder; null: a synthetic street
+    sequence_root: null  # a SemanticKITTI tree; null: simulate a drive with `sensor`
+    sensor: hdl64        # simulator sensor when sequence_root is null; null: the built-in synthetic street
     frames: 40
     num_scans: 20        # N_s
     baseline_frames: 3   # frames timed with the cKDTree / kmeans2 baselines

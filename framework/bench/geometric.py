@@ -162,6 +162,16 @@ def _median_ms(values: List[float]) -> float:
     return float(np.median(values) * 1000.0) if values else float("nan")
 
 
+def _simulated_scans(sensor: str, frames: int, seed: int, folder: Path) -> Iterator[Scan]:
+    """A drive of the project's simulator (SemanticKITTI tree under ``folder``, reused when complete)."""
+    from labelprop.simulator import simulate_sequence
+
+    velodyne = folder / "sequences" / "00" / "velodyne"
+    if not velodyne.is_dir() or len(list(velodyne.glob("*.bin"))) < frames:
+        simulate_sequence(folder, sensor=sensor, scene_seed=seed + 1, frames=frames, progress=False)
+    return _dataset_scans(str(folder), frames)
+
+
 def run(
     sequence_root: Optional[str] = None,
     frames: int = 40,
@@ -170,8 +180,15 @@ def run(
     baseline_frames: int = 3,
     memory_frames: int = 1000,
     seed: int = 0,
+    sensor: Optional[str] = "hdl64",
 ) -> Dict[str, object]:
-    """Run the benchmark; returns (and writes to ``out_dir/geometric.json``) the figures."""
+    """Run the benchmark; returns (and writes to ``out_dir/geometric.json``) the figures.
+
+    The scans come from ``sequence_root`` (a SemanticKITTI tree), else from the
+    simulator with ``sensor`` (scene seed ``seed + 1``), else (``sensor=None``)
+    from :func:`synthetic_street`. Stage times are medians over the frames after
+    the window holds ``num_scans`` scans (all frames after the first when the run
+    is shorter)."""
     ls = load_label_set("semantickitti")
     ctx = RunContext(label_set=ls, seed=seed)
     stages = dict(
@@ -180,8 +197,14 @@ def run(
         segmenter=GroundTruthSegmenter(), fuser=NetworkOverrideFuser(),
     )
     pipe = Pipeline("labelprop", stages, ctx)
-    scans = _dataset_scans(sequence_root, frames) if sequence_root else synthetic_street(frames, seed)
-    warm = min(num_scans, max(frames - 1, 0)) if sequence_root is None else 1
+    if sequence_root:
+        scans, source = _dataset_scans(sequence_root, frames), str(sequence_root)
+    elif sensor:
+        scans = _simulated_scans(sensor, frames, seed, Path(out_dir) / "data" / sensor)
+        source = f"simulator:{sensor}"
+    else:
+        scans, source = synthetic_street(frames, seed), "synthetic_street"
+    warm = max(1, min(num_scans, frames - 1))  # measure once the window is full
     per_stage: Dict[str, List[float]] = {k: [] for k in GEOMETRIC}
     totals: List[float] = []
     base_prop: List[float] = []
@@ -258,7 +281,7 @@ def run(
             memory["ratio_last_over_100"] = memory[f"frame_{memory_frames}_mb"] / memory["frame_100_mb"]
 
     figures: Dict[str, object] = {
-        "source": sequence_root or "synthetic_street",
+        "source": source,
         "frames_measured": measured,
         "num_scans": num_scans,
         "points_per_scan_median": float(np.median(sizes)) if sizes else 0.0,
