@@ -51,6 +51,37 @@ def voxel_coords(points: np.ndarray, size) -> np.ndarray:
     return coords
 
 
+def row_view(a: np.ndarray) -> np.ndarray:
+    """``(N,)`` view of a C-contiguous ``(N, k)`` array with one opaque element per row.
+
+    Fancy indexing moves whole rows on it, about 3x faster than on the 2-D array
+    (one memcpy per row instead of a strided k-element loop). Writes go through.
+    """
+    if a.ndim != 2 or not a.flags.c_contiguous:
+        raise ValueError("row_view needs a C-contiguous 2-D array")
+    return a.view(np.dtype((np.void, a.dtype.itemsize * a.shape[1]))).reshape(-1)
+
+
+def take_rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``a[index]`` for a 2-D array ``(N, k)`` -> ``(n, k)``, through :func:`row_view`."""
+    a = np.ascontiguousarray(a)
+    return row_view(a)[index].view(a.dtype).reshape(-1, a.shape[1])
+
+
+def first_of_each(keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """``(unique sorted keys (u,), index (u,) of each key's first occurrence)`` of ``(n,)`` int64 keys.
+
+    ``np.unique(keys, return_index=True)``, about twice as fast (one stable argsort).
+    """
+    order = np.argsort(keys, kind="stable")
+    sk = keys[order]
+    head = np.empty(len(sk), bool)
+    if len(sk):
+        head[0] = True
+        np.not_equal(sk[1:], sk[:-1], out=head[1:])
+    return sk[head], order[head]
+
+
 def pack_keys(coords: np.ndarray) -> np.ndarray:
     """``(N, 3)`` int64 voxel coordinates -> ``(N,)`` int64 keys (lexicographic x, y, z order)."""
     c = np.asarray(coords, dtype=np.int64) + PACK_BIAS
@@ -133,8 +164,24 @@ class KeyTable:
 
     def __init__(self, layout: CellLayout) -> None:
         self.layout = layout
-        self.keys = np.zeros(0, np.int64)
+        self._keys = np.zeros(0, np.int64)
         self.slots = np.zeros(0, np.int64)
+        self._directory: Optional["CellDirectory"] = None
+
+    @property
+    def keys(self) -> np.ndarray:
+        return self._keys
+
+    @keys.setter
+    def keys(self, value: np.ndarray) -> None:
+        self._keys = value
+        self._directory = None  # any change of the keys invalidates the cell directory
+
+    def directory(self) -> "CellDirectory":
+        """The occupied cells of the table (computed once per change of the keys)."""
+        if self._directory is None:
+            self._directory = CellDirectory.of(self)
+        return self._directory
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -162,25 +209,29 @@ class KeyTable:
             return
         keys = self.layout.keys(coords)
         order = np.argsort(keys, kind="stable")
-        keys, slots = keys[order], np.asarray(slots, np.int64)[order]
-        pos = np.searchsorted(self.keys, keys)
-        # one merge for both arrays: the new entries land at pos + rank, the old ones fill the rest
-        m, n = len(self.keys), len(keys)
-        at = pos + np.arange(n)
-        old = np.ones(m + n, bool)
-        old[at] = False
-        new_keys = np.empty(m + n, np.int64)
-        new_slots = np.empty(m + n, np.int64)
-        new_keys[at], new_slots[at] = keys, slots
-        new_keys[old], new_slots[old] = self.keys, self.slots
-        self.keys, self.slots = new_keys, new_slots
+        self.insert_sorted(keys[order], np.asarray(slots, np.int64)[order])
+
+    def insert_sorted(self, keys: np.ndarray, slots: np.ndarray, pos: Optional[np.ndarray] = None) -> None:
+        """:meth:`insert` for ``(n,)`` sorted new keys of this layout; ``pos`` is
+        ``searchsorted(self.keys, keys)`` when the caller already has it."""
+        n = len(keys)
+        if not n:
+            return
+        if pos is None:
+            pos = np.searchsorted(self.keys, keys)
+        # keys are unique and sorted, so np.insert keeps the new ones in order before each position
+        self.keys = np.insert(self.keys, pos, keys)
+        self.slots = np.insert(self.slots, pos, slots)
 
     def remove(self, coords: np.ndarray) -> None:
         """Delete the entries of ``(n, 3)`` voxels (absent ones are ignored)."""
         if not len(coords):
             return
         pos = self.find(self.layout.keys(coords))
-        pos = pos[pos >= 0]
+        self.remove_positions(pos[pos >= 0])
+
+    def remove_positions(self, pos: np.ndarray) -> None:
+        """Delete the entries at table positions ``pos`` ``(n,)`` int64 (distinct)."""
         if len(pos):
             keep = np.ones(len(self.keys), bool)
             keep[pos] = False
@@ -210,15 +261,16 @@ class KeyTable:
         ncol = nx * ny
         box = np.repeat(np.arange(s), ncol)
         r = np.arange(len(box)) - np.repeat(np.cumsum(ncol) - ncol, ncol)
-        # keys are bit fields (cx, cy, cz, sub): column (cx + i, cy + j) of a box is its first column's
-        # key range shifted by a constant (see cell_plan)
+        # cell keys are bit fields (cx, cy, cz): column (cx + i, cy + j) of a box is its first column's
+        # cell-key range shifted by a constant (see cell_plan); searched in the cell directory
+        shift_x, shift_y = layout.cell_bits[2] + layout.cell_bits[1], layout.cell_bits[2]
         sb = sum(layout.sub_bits)
-        shift_x, shift_y = sb + layout.cell_bits[2] + layout.cell_bits[1], sb + layout.cell_bits[2]
-        first_lo = layout.cell_range(clo)[0]
-        first_hi = layout.cell_range(np.column_stack([clo[:, :2], chi[:, 2]]))[1]
+        directory = self.directory()
+        first_lo = layout.pack(clo, np.zeros_like(clo)) >> sb
+        first_hi = layout.pack(np.column_stack([clo[:, :2], chi[:, 2]]), np.zeros_like(clo)) >> sb
         step = ((r // ny[box]) << shift_x) + ((r % ny[box]) << shift_y)
-        a = np.searchsorted(self.keys, first_lo[box] + step, side="left")
-        cnt = np.searchsorted(self.keys, first_hi[box] + step, side="right") - a
+        a = directory.starts[np.searchsorted(directory.cell_keys, first_lo[box] + step, side="left")]
+        cnt = directory.starts[np.searchsorted(directory.cell_keys, first_hi[box] + step, side="right")] - a
         return expand_ranges(a, cnt), np.bincount(box, weights=cnt, minlength=s).astype(np.int64)
 
     def aligned(self, box_size: Sequence[int]) -> bool:
@@ -233,6 +285,42 @@ class KeyTable:
         if (pos < 0).any():
             raise RuntimeError("KeyTable.reassign: voxel not in the table (index out of sync)")
         self.slots[pos] = slots
+
+
+@dataclass
+class CellDirectory:
+    """The occupied cells of a :class:`KeyTable`, in key order.
+
+    Attributes:
+        cell_keys: ``(U,)`` int64 sorted cell keys (a table key without its in-cell bits).
+        starts: ``(U + 1,)`` int64 first table position of each cell, then ``len(table)``.
+
+    Searching ``U`` cell keys instead of ``M`` voxel keys (about 5x fewer, and small
+    enough for the CPU caches) is what makes the per-frame cell lookups cheap.
+    """
+
+    cell_keys: np.ndarray
+    starts: np.ndarray
+
+    @staticmethod
+    def of(table: "KeyTable") -> "CellDirectory":
+        cid = table.keys >> sum(table.layout.sub_bits)
+        head = np.empty(len(cid), bool)
+        if len(cid):
+            head[0] = True
+            np.not_equal(cid[1:], cid[:-1], out=head[1:])
+        first = np.flatnonzero(head)
+        return CellDirectory(cid[first], np.r_[first, len(cid)].astype(np.int64))
+
+    def label_range(self, labels: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Per-cell smallest non-negative and largest label ``(U,)`` of ``labels`` ``(M,)`` (table order).
+
+        A cell without a non-negative label gets ``min = int64 max`` and ``max < 0``."""
+        if not len(self.cell_keys):
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        first = self.starts[:-1]
+        big = np.iinfo(np.int64).max
+        return np.minimum.reduceat(np.where(labels >= 0, labels, big), first), np.maximum.reduceat(labels, first)
 
 
 class VoxelIndex:
@@ -273,17 +361,43 @@ class VoxelIndex:
         """The first table built (the owner's primary), else the table for cells of ``k``."""
         return next(iter(self.tables.values())) if self.tables else self.table(k)
 
-    def insert(self, coords: np.ndarray, slots: np.ndarray) -> None:
-        for tab in self.tables.values():
+    def _others(self, known: Optional[KeyTable]):
+        return [t for t in self.tables.values() if t is not known]
+
+    def insert(self, coords: np.ndarray, slots: np.ndarray, known: Optional[KeyTable] = None,
+               keys: Optional[np.ndarray] = None, pos: Optional[np.ndarray] = None) -> None:
+        """Add new voxels to every table. The owner may pass, for its table ``known``, the
+        voxels' sorted ``keys`` (``slots`` in the same order) and their ``searchsorted`` ``pos``."""
+        if known is not None:
+            known.insert_sorted(keys, slots, pos)
+        for tab in self._others(known):
             tab.insert(coords, slots)
 
-    def remove(self, coords: np.ndarray) -> None:
-        for tab in self.tables.values():
-            tab.remove(coords)
+    def remove(self, coords_fn, known: Optional[KeyTable] = None, pos: Optional[np.ndarray] = None) -> None:
+        """Delete voxels from every table: from ``known`` by table positions ``pos``, from the
+        others by the coordinates ``coords_fn()`` returns (computed only when there are others)."""
+        if known is not None:
+            known.remove_positions(pos)
+        others = self._others(known)
+        if others:
+            coords = coords_fn()
+            for tab in others:
+                tab.remove(coords)
 
-    def reassign(self, coords: np.ndarray, slots: np.ndarray) -> None:
-        for tab in self.tables.values():
-            tab.reassign(coords, slots)
+    def reassign(self, coords_fn, slots: np.ndarray, known: Optional[KeyTable] = None,
+                 keys: Optional[np.ndarray] = None) -> None:
+        """Point existing voxels at new ``slots``: in ``known`` found by their ``keys``, in the
+        others by the coordinates ``coords_fn()`` returns."""
+        if known is not None and len(slots):
+            pos = known.find(keys)
+            if (pos < 0).any():
+                raise RuntimeError("VoxelIndex.reassign: voxel not in the table (index out of sync)")
+            known.slots[pos] = slots
+        others = self._others(known)
+        if others and len(slots):
+            coords = coords_fn()
+            for tab in others:
+                tab.reassign(coords, slots)
 
     @property
     def nbytes(self) -> int:
@@ -346,6 +460,10 @@ class CellPlan:
         col_lo: ``(g, 9)`` int64 first table position of each column
             ``(cx + dx, cy + dy, cz - 1 .. cz + 1)``, column index ``3 * (dx + 1) + (dy + 1)``.
         col_cnt: ``(g, 9)`` int64 table entries of each column.
+        col_cell, col_ncell: ``(g, 9)`` int64 first directory cell of each column and its
+            number of occupied cells (0..3), see :class:`CellDirectory`.
+        label_min, label_max: ``(g,)`` int64 label range over each group's 27 cells
+            (see :meth:`with_labels`), or None.
     """
 
     order: np.ndarray
@@ -353,6 +471,16 @@ class CellPlan:
     gcount: np.ndarray
     col_lo: np.ndarray
     col_cnt: np.ndarray
+    col_cell: np.ndarray
+    col_ncell: np.ndarray
+    label_min: Optional[np.ndarray] = None
+    label_max: Optional[np.ndarray] = None
+
+    def _groups(self, groups: np.ndarray, order: np.ndarray, starts: np.ndarray, gcount: np.ndarray) -> "CellPlan":
+        lab = self.label_min is not None
+        return CellPlan(order, starts, gcount, self.col_lo[groups], self.col_cnt[groups], self.col_cell[groups],
+                        self.col_ncell[groups], self.label_min[groups] if lab else None,
+                        self.label_max[groups] if lab else None)
 
     def subset(self, active: np.ndarray) -> "CellPlan":
         """The plan of the queries with ``active`` ``(N,)`` bool set (no new searches)."""
@@ -361,11 +489,29 @@ class CellPlan:
         order, gid = self.order[keep], gid[keep]
         if not len(order):
             z = np.zeros(0, np.int64)
-            return CellPlan(order, z, z, np.zeros((0, 9), np.int64), np.zeros((0, 9), np.int64))
+            return self._groups(z, order, z, z)
         first = np.flatnonzero(np.r_[True, gid[1:] != gid[:-1]])
-        groups = gid[first]
-        gcount = np.diff(np.r_[first, len(order)])
-        return CellPlan(order, first, gcount, self.col_lo[groups], self.col_cnt[groups])
+        return self._groups(gid[first], order, first, np.diff(np.r_[first, len(order)]))
+
+    def with_labels(self, table: KeyTable, labels: np.ndarray) -> "CellPlan":
+        """This plan plus each group's label range over its 27 cells (``labels`` ``(M,)`` int64 in
+        table order; negative labels ignored; no valid label: ``min > max``). Labels are reduced
+        per cell first, so each group reads at most 27 cell values, not its candidates."""
+        cell_min, cell_max = table.directory().label_range(np.asarray(labels, np.int64))
+        big = np.iinfo(np.int64).max
+        nonempty = self.col_ncell > 0
+        c0 = np.where(nonempty, self.col_cell, 0)
+        c1 = np.where(nonempty, self.col_cell + self.col_ncell - 1, 0)  # c1 - c0 <= 2
+        cm = np.minimum(c0 + 1, c1)
+        if len(cell_min):
+            col_max = np.maximum(np.maximum(cell_max[c0], cell_max[cm]), cell_max[c1])
+            col_min = np.minimum(np.minimum(cell_min[c0], cell_min[cm]), cell_min[c1])
+        else:
+            col_max = col_min = np.zeros_like(c0)
+        g_max = np.where(nonempty, col_max, -1).max(axis=1, initial=-1)
+        g_min = np.where(nonempty, col_min, big).min(axis=1, initial=big)
+        return CellPlan(self.order, self.starts, self.gcount, self.col_lo, self.col_cnt, self.col_cell,
+                        self.col_ncell, g_min, g_max)
 
 
 def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) -> CellPlan:
@@ -374,7 +520,8 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
     The table's cells must be at least ``radius`` wide on each axis, so that a
     query's ball lies in the 27 cells around the query's own cell. Each group's 27
     cells are 9 contiguous key ranges (one per ``(dx, dy)`` column, ``dz`` in
-    -1..1), looked up with 18 ``searchsorted`` calls on sorted needles.
+    -1..1), looked up with 18 ``searchsorted`` calls of sorted needles in the
+    table's :class:`CellDirectory`.
     """
     layout = table.layout
     cell_m = np.asarray(layout.k, np.float64) * grid
@@ -390,51 +537,20 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
     gcount = np.diff(np.r_[starts, n])
     gcells = qcells[order[starts]]
     g = len(starts)
-    col_lo = np.empty((g, 9), np.int64)
+    directory = table.directory()
+    col_cell = np.empty((g, 9), np.int64)
     col_hi = np.empty((g, 9), np.int64)
-    # keys are bit fields (cx, cy, cz, sub): a neighbour cell's key is the group's key plus a constant
+    # cell keys are bit fields (cx, cy, cz): a neighbour cell's key is the group's key plus a constant
     # (the biased cell coordinates stay inside their fields, see COORD_LIMIT)
-    base = layout.pack(gcells, np.zeros_like(gcells))
-    sb = sum(layout.sub_bits)
-    shift = (sb + layout.cell_bits[2] + layout.cell_bits[1], sb + layout.cell_bits[2], sb)
-    sub_top = (1 << sb) - 1
-    c = 0
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            off = dx * (1 << shift[0]) + dy * (1 << shift[1])
-            col_lo[:, c] = np.searchsorted(table.keys, base + (off - (1 << shift[2])), side="left")
-            col_hi[:, c] = np.searchsorted(table.keys, base + (off + (1 << shift[2]) + sub_top), side="right")
-            c += 1
-    return CellPlan(order, starts, gcount, col_lo, col_hi - col_lo)
+    base = layout.pack(gcells, np.zeros_like(gcells)) >> sum(layout.sub_bits)
+    shift_x, shift_y = layout.cell_bits[2] + layout.cell_bits[1], layout.cell_bits[2]
 
-
-def _neighbourhood_label_range(
-    table: KeyTable, labels: np.ndarray, col_lo: np.ndarray, col_cnt: np.ndarray
-) -> Tuple[np.ndarray, np.ndarray]:
-    """Smallest and largest non-negative label ``(g,)`` over each group's 9 columns.
-
-    ``labels`` ``(M,)`` int64 in table order. Labels are reduced per table cell first
-    (cells are contiguous runs of the sorted keys); a column spans at most 3 cells,
-    so each group reads 27 cell values instead of all its candidates. Groups without
-    a non-negative label get ``min = int64 max`` and ``max = -1``.
-    """
-    big = np.iinfo(np.int64).max
-    g = len(col_lo)
-    cell_id = table.keys >> sum(table.layout.sub_bits)
-    first = np.flatnonzero(np.r_[True, cell_id[1:] != cell_id[:-1]])
-    cell_max = np.maximum.reduceat(labels, first)
-    cell_min = np.minimum.reduceat(np.where(labels >= 0, labels, big), first)
-    cell_of = np.cumsum(np.r_[True, cell_id[1:] != cell_id[:-1]]) - 1  # (M,) cell index of each position
-    nonempty = col_cnt > 0
-    lo = np.where(nonempty, col_lo, 0)
-    hi = np.where(nonempty, col_lo + col_cnt - 1, 0)
-    c0, c1 = cell_of[lo], cell_of[hi]  # (g, 9), c1 - c0 <= 2
-    cm = np.minimum(c0 + 1, c1)
-    col_max = np.maximum(np.maximum(cell_max[c0], cell_max[cm]), cell_max[c1])
-    col_min = np.minimum(np.minimum(cell_min[c0], cell_min[cm]), cell_min[c1])
-    g_max = np.where(nonempty, col_max, -1).max(axis=1) if g else np.zeros(0, np.int64)
-    g_min = np.where(nonempty, col_min, big).min(axis=1) if g else np.zeros(0, np.int64)
-    return g_min, g_max
+    for c in range(9):  # column c = 3 * (dx + 1) + (dy + 1): cells (cx + dx, cy + dy, cz - 1 .. cz + 1)
+        off = (c // 3 - 1) * (1 << shift_x) + (c % 3 - 1) * (1 << shift_y)
+        col_cell[:, c] = np.searchsorted(directory.cell_keys, base + (off - 1), side="left")
+        col_hi[:, c] = np.searchsorted(directory.cell_keys, base + (off + 1), side="right")
+    col_lo = directory.starts[col_cell]
+    return CellPlan(order, starts, gcount, col_lo, directory.starts[col_hi] - col_lo, col_cell, col_hi - col_cell)
 
 
 def radius_blocks(
@@ -460,19 +576,20 @@ def radius_blocks(
     ``columns`` (indices ``3 * (dx + 1) + (dy + 1)`` of the 9 columns; default all)
     restricts the candidates to some columns (4: the query's own column); the
     search is then exact only for those columns. ``labels`` (``(M,)`` int64 in
-    table order) adds each sub-group's label range over its full neighbourhood.
+    table order) adds each sub-group's label range over its full neighbourhood
+    (taken from ``plan`` when it carries them, see :meth:`CellPlan.with_labels`).
     """
     if len(queries) == 0 or len(table) == 0:
         return
     if plan is None:
         plan = cell_plan(table, grid, queries, radius)
+    if plan.label_min is None and labels is not None:
+        plan = plan.with_labels(table, labels)
     order, starts, gcount, col_lo, col_cnt = plan.order, plan.starts, plan.gcount, plan.col_lo, plan.col_cnt
     g = len(starts)
     if g == 0:
         return
-    g_min = g_max = None
-    if labels is not None:
-        g_min, g_max = _neighbourhood_label_range(table, np.asarray(labels, np.int64), col_lo, col_cnt)
+    g_min, g_max = plan.label_min, plan.label_max
     if columns is not None:
         sel = np.zeros(9, bool)
         sel[list(columns)] = True

@@ -7,7 +7,7 @@ import pytest
 
 from labelprop.builtin.accumulator import VoxelWindowAccumulator
 from labelprop.errors import ConfigError, DataError
-from labelprop.geometry import voxel_coords
+from labelprop.geometry import CellDirectory, voxel_coords
 
 
 def pose_at(x: float) -> np.ndarray:
@@ -30,6 +30,9 @@ def check_index(acc: VoxelWindowAccumulator) -> None:
         assert (np.diff(table.keys) > 0).all()
         np.testing.assert_array_equal(np.sort(table.slots), np.arange(len(ref)))
         np.testing.assert_array_equal(table.keys, table.layout.keys(coords[table.slots]))
+        cached, fresh = table.directory(), CellDirectory.of(table)  # the cached cell directory follows every change
+        np.testing.assert_array_equal(cached.cell_keys, fresh.cell_keys)
+        np.testing.assert_array_equal(cached.starts, fresh.starts)
 
 
 def test_window_evicts_oldest_and_index_stays_consistent():

@@ -133,6 +133,10 @@ def test_index_and_fallback_agree_on_random_cloud():
         np.testing.assert_array_equal(a.labels, other.labels)
         np.testing.assert_allclose(a.confidences, other.confidences, rtol=1e-5)
     assert (a.labels >= 0).mean() > 0.2
+    # small blocks (many chunks, pass 1 and pass 2 split differently): the same bits
+    small = make(max_pairs=5000).propagate(ref, q)
+    np.testing.assert_array_equal(small.labels, a.labels)
+    np.testing.assert_array_equal(small.confidences, a.confidences)
 
 
 def test_config_errors():

@@ -27,7 +27,7 @@ from typing import Deque, Optional, Tuple
 import numpy as np
 
 from labelprop.errors import ConfigError, DataError
-from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, voxel_coords
+from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, first_of_each, row_view, take_rows, voxel_coords
 from labelprop.registry import register
 from labelprop.stages import Accumulator
 from labelprop.types import ReferenceCloud
@@ -91,10 +91,13 @@ class VoxelWindowAccumulator(Accumulator):
         self._conf = np.zeros(0, np.float32)
         self._frames = np.zeros(0, np.int64)
         self._intensity = np.zeros(0, np.float32)
+        self._keys = np.zeros(0, np.int64)  # each row's key in the primary table's layout
         self._entries: Deque[_Entry] = deque()
         self.index = VoxelIndex(self.grid_size, self._live_coords)
         k = self.index.cells_for([self.index_cell] * 3)
         self._primary: KeyTable = self.index.table(k)
+
+    _ROW_ARRAYS = ("_xyz", "_labels", "_conf", "_frames", "_intensity", "_keys")
 
     def _live_coords(self) -> Tuple[np.ndarray, np.ndarray]:
         m = self._m
@@ -104,7 +107,7 @@ class VoxelWindowAccumulator(Accumulator):
         if need <= self._cap:
             return
         cap = max(need, int(self._cap * 1.5) + 1024)
-        for name in ("_xyz", "_labels", "_conf", "_frames", "_intensity"):
+        for name in self._ROW_ARRAYS:
             old = getattr(self, name)
             new = np.zeros((cap,) + old.shape[1:], old.dtype)
             new[: self._m] = old[: self._m]
@@ -126,7 +129,7 @@ class VoxelWindowAccumulator(Accumulator):
 
     def memory_bytes(self) -> int:
         """Bytes held: allocated point arrays, key tables and per-scan key lists."""
-        arrays = sum(getattr(self, n).nbytes for n in ("_xyz", "_labels", "_conf", "_frames", "_intensity"))
+        arrays = sum(getattr(self, n).nbytes for n in self._ROW_ARRAYS)
         return arrays + self.index.nbytes + sum(e.keys.nbytes for e in self._entries)
 
     # ----------------------------------------------------------------------------------
@@ -154,15 +157,14 @@ class VoxelWindowAccumulator(Accumulator):
         if pose.shape != (4, 4) or not np.isfinite(pose).all():
             raise DataError(f"accumulator.insert(frame {frame}): pose must be a finite (4, 4) matrix")
         centre = pose[:3, 3]
-        inten = np.zeros(n, np.float32) if intensity is None else np.asarray(intensity, np.float32)
-        keep = np.isfinite(points).all(axis=1)
-        if not keep.all():
-            log.warning("frame %s: %d non-finite points not inserted into the reference", frame, (~keep).sum())
-        d = points.astype(np.float64) - centre
-        keep &= np.einsum("ij,ij->i", d, d) <= self.max_range**2
-        conf = np.nan_to_num(confidences, nan=0.0, posinf=1.0, neginf=0.0).clip(0.0, 1.0)
-        conf = np.where(labels >= 0, conf, 0.0).astype(np.float32)
-        labels = np.where(labels >= 0, labels, -1)
+        d = points - centre.astype(np.float32)  # float32: the 75 m test needs no more
+        r2 = np.einsum("ij,ij->i", d, d)
+        keep = r2 <= np.float32(self.max_range**2)  # False for NaN / inf coordinates too
+        unsure = np.flatnonzero(~np.isfinite(r2))
+        if len(unsure):  # only those rows can hold non-finite coordinates
+            bad = int((~np.isfinite(points[unsure]).all(axis=1)).sum())
+            if bad:
+                log.warning("frame %s: %d non-finite points not inserted into the reference", frame, bad)
 
         # window bookkeeping: the min-motion rule replaces the newest entry
         anchor = centre.copy()
@@ -172,27 +174,33 @@ class VoxelWindowAccumulator(Accumulator):
                 self._evict(self._entries.pop())
                 anchor = last.anchor
 
-        pts = points[keep]
-        if len(pts):
-            coords = voxel_coords(pts, self.grid_size)
-            keys = self._primary.layout.keys(coords)
-            _, first = np.unique(keys, return_index=True)
-            pts, coords, keys = pts[first], coords[first], keys[first]
-            lab, cf, it = labels[keep][first], conf[keep][first], inten[keep][first]
-            pos = self._primary.find(keys)
-            old = pos >= 0
+        rows = np.flatnonzero(keep)
+        if len(rows):
+            tab = self._primary
+            coords = voxel_coords(take_rows(points, rows), self.grid_size)
+            keys, first = first_of_each(tab.layout.keys(coords))  # sorted, one per voxel (the scan's first point)
+            rows, coords = rows[first], take_rows(coords, first)
+            lab = labels[rows]
+            cf = np.nan_to_num(confidences[rows], nan=0.0, posinf=1.0, neginf=0.0).clip(0.0, 1.0)
+            cf[lab < 0] = 0.0
+            lab[lab < 0] = -1
+            pos = np.searchsorted(tab.keys, keys)
+            pos_c = np.minimum(pos, max(len(tab) - 1, 0))
+            old = (pos < len(tab)) & (tab.keys[pos_c] == keys) if len(tab) else np.zeros(len(keys), bool)
+            new = ~old
             slots = np.empty(len(keys), np.int64)
-            slots[old] = self._primary.slots[pos[old]]
-            n_new = int((~old).sum())
+            slots[old] = tab.slots[pos[old]]
+            n_new = int(new.sum())
             self._grow(self._m + n_new)
-            slots[~old] = np.arange(self._m, self._m + n_new)
+            slots[new] = np.arange(self._m, self._m + n_new)
             self._m += n_new
-            self._xyz[slots] = pts
+            row_view(self._xyz)[slots] = row_view(np.ascontiguousarray(points))[rows]
             self._labels[slots] = lab
             self._conf[slots] = cf
             self._frames[slots] = int(frame)
-            self._intensity[slots] = it
-            self.index.insert(coords[~old], slots[~old])
+            self._intensity[slots] = 0.0 if intensity is None else np.asarray(intensity, np.float32)[rows]
+            self._keys[slots] = keys
+            self.index.insert(take_rows(coords, new), slots[new], known=tab, keys=keys[new], pos=pos[new])
         else:
             keys = np.zeros(0, np.int64)
         self._entries.append(_Entry(int(frame), anchor, keys))
@@ -203,12 +211,15 @@ class VoxelWindowAccumulator(Accumulator):
         """Delete the voxels ``entry`` still owns (newer scans may have taken some over)."""
         if not len(entry.keys):
             return
-        pos = self._primary.find(entry.keys)
-        slots = self._primary.slots[pos[pos >= 0]]
-        dead = np.sort(slots[self._frames[slots] == entry.frame])
+        tab = self._primary
+        pos = tab.find(entry.keys)
+        pos = pos[pos >= 0]
+        slots = tab.slots[pos]
+        owned = self._frames[slots] == entry.frame
+        dead = np.sort(slots[owned])
         if not len(dead):
             return
-        self.index.remove(voxel_coords(self._xyz[dead], self.grid_size))
+        self.index.remove(lambda: voxel_coords(self._xyz[dead], self.grid_size), known=tab, pos=pos[owned])
         m, e = self._m, len(dead)
         new_m = m - e
         tail_dead = np.zeros(e, bool)
@@ -216,9 +227,12 @@ class VoxelWindowAccumulator(Accumulator):
         movers = np.arange(new_m, m)[~tail_dead]
         holes = dead[dead < new_m]
         if len(holes):
-            for arr in (self._xyz, self._labels, self._conf, self._frames, self._intensity):
+            for name in self._ROW_ARRAYS:
+                arr = getattr(self, name)
+                arr = row_view(arr) if arr.ndim == 2 else arr
                 arr[holes] = arr[movers]
-            self.index.reassign(voxel_coords(self._xyz[holes], self.grid_size), holes)
+            self.index.reassign(lambda: voxel_coords(self._xyz[holes], self.grid_size), holes, known=tab,
+                                keys=self._keys[holes])
         self._m = new_m
 
 

@@ -17,12 +17,14 @@ propagation module") followed by every reference point in them. With
 from __future__ import annotations
 
 import logging
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 
 from labelprop.errors import ConfigError
-from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, expand_ranges, pack_keys, voxel_coords
+from labelprop.geometry import (
+    CellLayout, KeyTable, VoxelIndex, expand_ranges, pack_keys, row_view, take_rows, voxel_coords,
+)
 from labelprop.registry import register
 from labelprop.stages import Densifier
 from labelprop.types import Clusters, PointSetBatch, ReferenceCloud, Scan
@@ -84,17 +86,18 @@ class SubvoxelDensifier(Densifier):
     def size(self) -> np.ndarray:
         return np.array([self.voxel_size, self.voxel_size, self.z_size], np.float64)
 
-    def _voxelise(self, points: np.ndarray, index) -> Tuple[np.ndarray, np.ndarray]:
-        """``(n, 3)`` points -> voxel ``(n, 3)`` int64 and sub-voxel ``(n, 3)`` int64 in 0..2."""
+    def _voxelise(self, points: np.ndarray, index, with_sub: bool = True) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+        """``(n, 3)`` points -> voxel ``(n, 3)`` int64 and sub-voxel ``(n, 3)`` int64 in 0..2 (None
+        without ``with_sub``)."""
         if isinstance(index, VoxelIndex):
             k = np.asarray(index.cells_for(self.size), np.int64)
             g = voxel_coords(points, index.grid)
             cells = np.floor_divide(g, k)
-            sub = np.clip(((g - cells * k) * 3) // k, 0, 2)  # which third of the voxel, on the grid
-            return cells, sub
+            # which third of the voxel, on the grid
+            return cells, np.clip(((g - cells * k) * 3) // k, 0, 2) if with_sub else None
         t = np.asarray(points, np.float64) / self.size
         cells = np.floor(t).astype(np.int64)
-        return cells, np.clip(np.floor((t - cells) * 3).astype(np.int64), 0, 2)
+        return cells, np.clip(np.floor((t - cells) * 3).astype(np.int64), 0, 2) if with_sub else None
 
     def _reference_rows(self, reference: ReferenceCloud, cells: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Reference rows in each voxel of ``cells`` ``(S, 3)``: ``(rows (T,), counts (S,))``.
@@ -130,7 +133,7 @@ class SubvoxelDensifier(Densifier):
 
     def densify(self, points: np.ndarray, scan: Scan, clusters: Clusters, reference: ReferenceCloud) -> PointSetBatch:
         """``points`` ``(N, 3)`` world frame -> one point set per non-empty cluster."""
-        points = np.asarray(points, np.float32).reshape(-1, 3)
+        points = np.ascontiguousarray(points, np.float32).reshape(-1, 3)
         if clusters.num_clusters == 0 or not len(clusters.point_index):
             return _empty_batch(scan, reference)
         index = reference.index
@@ -145,7 +148,7 @@ class SubvoxelDensifier(Densifier):
         # current points
         if self.context_current:
             finite = np.flatnonzero(np.isfinite(points).all(axis=1))
-            ck = pack_keys(self._voxelise(points[finite], index)[0])
+            ck = pack_keys(self._voxelise(take_rows(points, finite), index, with_sub=False)[0])
             pos = np.minimum(np.searchsorted(uniq, ck), len(uniq) - 1)
             hit = np.flatnonzero(uniq[pos] == ck)
             grouped = hit[np.argsort(pos[hit], kind="stable")]  # ascending rows inside each voxel
@@ -174,8 +177,9 @@ class SubvoxelDensifier(Densifier):
         total = int(lengths.sum())
 
         out_pts = np.empty((total, 3), np.float32)
-        out_pts[cur_pos] = points[cur_rows]
-        out_pts[ref_pos] = reference.points[ref_rows]
+        out_rows = row_view(out_pts)  # whole-row moves (see geometry.row_view)
+        out_rows[cur_pos] = row_view(points)[cur_rows]
+        out_rows[ref_pos] = row_view(np.ascontiguousarray(reference.points, np.float32))[ref_rows]
         scan_index = np.full(total, -1, np.int64)
         scan_index[cur_pos] = cur_rows
         reference_index = np.full(total, -1, np.int64)

@@ -28,12 +28,14 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellLayout, KeyTable, VoxelIndex, block_sq_dists, cell_plan, radius_blocks, voxel_coords,
+    CellBlock, CellLayout, CellPlan, KeyTable, VoxelIndex, block_sq_dists, cell_plan, radius_blocks, take_rows,
+    voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Propagator
@@ -92,6 +94,7 @@ class RadiusVotePropagator(Propagator):
         self.confidence = confidence
         self.hash_cell = hash_cell
         self.max_pairs = int(max_pairs)
+        self.sure_votes = max(1, math.ceil(1.0 / self.min_weight - 1e-9))  # this many sure votes: sum > 1
         log_base = math.log(1.0 / self.min_weight) if kernel == "exp" else math.log2(1.0 / self.min_weight)
         self.radius = self.d_p * math.sqrt(log_base) if self.min_weight < 1 else 0.0
         if self.radius > self.search_voxel:
@@ -129,20 +132,11 @@ class RadiusVotePropagator(Propagator):
         table.keys, table.slots = keys[order], order.astype(np.int64)
         return table, cell
 
-    def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int):
+    def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int) -> "_Voters":
         """Reference attributes in table order (one gather per frame, so that a block's
-        candidates, runs of consecutive table positions, are read sequentially).
-
-        Returns ``xyz_t (3, M) float32``; ``r2 (M,) float32``: per-point prefilter radius,
-        the squared distance beyond which its vote cannot pass ``min_weight``, padded by
-        a rounding margin and capped at the search radius (-1 for points that cannot
-        vote: unknown label, ``c <= min_weight``); ``r2_in (M,) float32``: the squared
-        distance within which its vote passes for sure (-1 likewise); ``labels (M,)
-        int64`` (0 where invalid); ``voter_labels (M,) int64`` (-1 where invalid);
-        ``conf (M,) float32``.
-        """
+        candidates, runs of consecutive table positions, are read sequentially)."""
         slots = table.slots
-        xyz_t = np.take(np.asarray(reference.points, np.float32), slots, axis=0).T.copy()
+        xyz = take_rows(np.asarray(reference.points, np.float32), slots).T.copy()
         lab = np.take(reference.labels, slots)
         conf = np.take(reference.confidences, slots).astype(np.float32, copy=False)
         valid = (lab >= 0) & (lab < num_classes) & (conf > self.min_weight)
@@ -158,7 +152,7 @@ class RadiusVotePropagator(Propagator):
         # inside r2_in a vote passes for sure: w >= min_weight * (1 + 1e-5) before float32 rounding (~3e-7)
         r2_in = np.minimum(base * np.float32(1 - 1e-4) - np.float32(1e-6), r2_full * np.float32(1 - 1e-6))
         r2_in[~valid] = -1.0
-        return xyz_t, r2, r2_in, np.where(valid, lab, 0), np.where(valid, lab, -1), conf
+        return _Voters(xyz, r2, r2_in, np.where(valid, lab, 0), np.where(valid, lab, -1), conf)
 
     def propagate(self, reference: ReferenceCloud, points: np.ndarray) -> Propagation:
         """``points`` ``(N, 3)`` float32 world frame -> labels ``(N,)`` int64, confidences ``(N,)`` float32.
@@ -178,111 +172,157 @@ class RadiusVotePropagator(Propagator):
         if not len(rows_f):
             return out
         table, grid = self._table(reference)
-        xyz_t, r2, r2_in, labels, voter_labels, conf = self._sorted_reference(table, reference, C)
-        shortcut = self.confidence == "sum"
-        sure_votes = max(1, math.ceil(1.0 / self.min_weight - 1e-9))  # this many sure votes: sum > 1
-        dynamic = self.context.label_set.is_dynamic
+        voters = self._sorted_reference(table, reference, C)
         queries = points[rows_f]
-        q_t = queries.T.copy()
-        neg_scale = np.float32(-1.0 / (self.d_p * self.d_p))
-        kernel = np.exp if self.kernel == "exp" else np.exp2
-        mw = np.float32(self.min_weight)
-        if shortcut:
-            # pass 1, the query's own column only: a query whose whole neighbourhood holds one voter label L
-            # ("uniform") and that has enough sure votes (d^2 <= r2_in) there is labelled L with confidence
-            # min(sum, 1) = 1, whatever the other candidates add; the others go through the full pass
-            done = np.zeros(len(rows_f), bool)
-            plan = cell_plan(table, grid, queries, self.radius)
-            for block in radius_blocks(table, grid, queries, self.radius, self.max_pairs, columns=(4,),
-                                       labels=voter_labels, plan=plan):
-                uniform = block.label_min == block.label_max  # (s,)
-                if not uniform.any():
-                    continue
-                cand = block.cand
-                d2 = block_sq_dists(block, q_t, np.take(xyz_t, cand, axis=1))
-                seg = np.r_[0, np.cumsum(block.counts)[:-1]]
-                sure = np.add.reduceat(d2 <= np.take(r2_in, cand)[None, :], seg, axis=1, dtype=np.int32)
-                rj, rs = np.nonzero(uniform[None, :] & (sure >= sure_votes))
-                if not len(rj):
-                    continue
-                lab_r = block.label_max[rs]
-                hit = block.rows[rj, rs]
-                done[hit] = True
-                ok_r = ~dynamic[lab_r]
-                sel = rows_f[hit[ok_r]]
-                out.labels[sel] = lab_r[ok_r]
-                out.confidences[sel] = 1.0
-            plan = plan.subset(~done)  # the same queries' indices: rows stay valid for rows_f and q_t
-        else:
-            plan = cell_plan(table, grid, queries, self.radius)
-        for block in radius_blocks(table, grid, queries, self.radius, self.max_pairs, plan=plan):
-            cand = block.cand
-            d2 = block_sq_dists(block, q_t, np.take(xyz_t, cand, axis=1))  # (k, Cn)
-            r2_c = np.take(r2, cand)
-            conf_c = np.take(conf, cand)
-            code_c = block.owner() * C + np.take(labels, cand)  # (Cn,) sub-group * C + label
-            k, s = block.rows.shape
-            nc = k * s
-            resolved = None
-            if shortcut:
-                # sub-groups whose possible voters all carry one label L ("uniform") and rows with enough
-                # sure votes need no weights: the label is L and the clipped summed weight is 1
-                seg = np.r_[0, np.cumsum(block.counts)[:-1]]
-                vl = np.take(voter_labels, cand)
-                lmax = np.maximum.reduceat(vl, seg)
-                lmin = np.minimum.reduceat(np.where(vl >= 0, vl, C), seg)
-                uniform = lmin == lmax  # (s,)
-                if uniform.any():
-                    sure = np.add.reduceat(d2 <= np.take(r2_in, cand)[None, :], seg, axis=1, dtype=np.int32)
-                    resolved = uniform[None, :] & (sure >= sure_votes)  # (k, s)
-                    if resolved.any():
-                        rj, rs = np.nonzero(resolved)
-                        lab_r = lmax[rs]
-                        ok_r = ~dynamic[lab_r]
-                        sel = rows_f[block.rows[rj[ok_r], rs[ok_r]]]
-                        out.labels[sel] = lab_r[ok_r]
-                        out.confidences[sel] = 1.0
-                    else:
-                        resolved = None
-            sums = np.zeros((k, s, C), np.float64)
-            csum = np.zeros((k, s, C), np.float64) if self.confidence == "mean" else None
-            cnt = np.zeros((k, s, C), np.int64) if self.confidence == "mean" else None
-            for j in range(k):  # row j of the block: its bins are sums[j] (sub-group, label)
-                if resolved is None:
-                    cc = np.flatnonzero(d2[j] <= r2_c)
-                elif resolved[j].all():
-                    continue
-                else:
-                    open_c = np.repeat(~resolved[j], block.counts)  # candidates of unresolved sub-groups
-                    cc = np.flatnonzero((d2[j] <= r2_c) & open_c)
-                if not len(cc):
-                    continue
-                # the same float32 operations as weights(): conf * K(-(d2 / d_p^2))
-                w = np.take(d2[j], cc)
-                np.multiply(w, neg_scale, out=w)
-                kernel(w, out=w)
-                cj = np.take(conf_c, cc)
-                np.multiply(cj, w, out=w)
-                idx = np.take(code_c, cc)
-                keep = w > mw
-                if not keep.all():
-                    idx, w, cj = idx[keep], w[keep], cj[keep]
-                sums[j] = np.bincount(idx, weights=w, minlength=s * C).reshape(s, C)
-                if csum is not None:
-                    csum[j] = np.bincount(idx, weights=cj, minlength=s * C).reshape(s, C)
-                    cnt[j] = np.bincount(idx, minlength=s * C).reshape(s, C)
-            sums = sums.reshape(nc, C)
-            best = sums.argmax(axis=1)
-            pick = np.arange(nc), best
-            best_w = sums[pick]
-            good = (best_w > 0) & ~dynamic[best]
-            if self.confidence == "sum":
-                cval = np.minimum(best_w, 1.0)
-            else:
-                csum_b = csum.reshape(nc, C)[pick]
-                cnt_b = cnt.reshape(nc, C)[pick]
-                cval = np.where(cnt_b > 0, csum_b / np.maximum(cnt_b, 1), 0.0)
-            sel = rows_f[block.rows.ravel()[good]]
-            out.labels[sel] = best[good]
-            out.confidences[sel] = cval[good].astype(np.float32)
+        plan = cell_plan(table, grid, queries, self.radius)
+        if self.confidence == "sum":
+            plan = plan.with_labels(table, voters.voter_labels)
+        _Job(self, table, grid, queries, queries.T.copy(), rows_f, voters, out, np.zeros(len(rows_f), bool)).run(plan)
         return out
+
+
+@dataclass
+class _Voters:
+    """The reference in table order (see ``_sorted_reference``).
+
+    ``xyz_t (3, M) float32``; ``r2 (M,) float32``: per-point prefilter radius, the
+    squared distance beyond which its vote cannot pass ``min_weight``, padded by a
+    rounding margin and capped at the search radius (-1 for points that cannot
+    vote: unknown label, ``c <= min_weight``); ``r2_in (M,) float32``: the squared
+    distance within which its vote passes for sure (-1 likewise); ``labels (M,)
+    int64`` (0 where invalid); ``voter_labels (M,) int64`` (-1 where invalid);
+    ``conf (M,) float32``.
+    """
+
+    xyz_t: np.ndarray
+    r2: np.ndarray
+    r2_in: np.ndarray
+    labels: np.ndarray
+    voter_labels: np.ndarray
+    conf: np.ndarray
+
+
+@dataclass
+class _Job:
+    """One frame's vote: pass 1 (:meth:`sure_pass`) then pass 2 (:meth:`vote`) over a :class:`CellPlan`."""
+
+    prop: RadiusVotePropagator
+    table: KeyTable
+    grid: float
+    queries: np.ndarray  # (n, 3) float32 finite query points
+    q_t: np.ndarray  # (3, n) float32
+    rows_f: np.ndarray  # (n,) int64 their rows in the scan
+    voters: _Voters
+    out: Propagation
+    done: np.ndarray  # (n,) bool, resolved by the shortcut
+
+    def run(self, plan: CellPlan) -> None:
+        p = self.prop
+        if p.confidence == "sum":
+            for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, columns=(4,),
+                                       plan=plan):
+                self.sure_pass(block)
+            plan = plan.subset(~self.done)  # the same queries' indices: rows stay valid for rows_f and q_t
+        for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, plan=plan):
+            self.vote(block)
+
+    def sure_pass(self, block: CellBlock) -> None:
+        """Pass 1, the query's own column only: a query whose whole neighbourhood holds one voter
+        label L ("uniform") and that has enough sure votes (d^2 <= r2_in) there is labelled L with
+        confidence min(sum, 1) = 1, whatever the other candidates add; the others go to :meth:`vote`."""
+        p, v, out = self.prop, self.voters, self.out
+        uniform = block.label_min == block.label_max  # (s,)
+        if not uniform.any():
+            return
+        cand = block.cand
+        d2 = block_sq_dists(block, self.q_t, np.take(v.xyz_t, cand, axis=1))
+        seg = np.r_[0, np.cumsum(block.counts)[:-1]]
+        sure = np.add.reduceat(d2 <= np.take(v.r2_in, cand)[None, :], seg, axis=1, dtype=np.int32)
+        rj, rs = np.nonzero(uniform[None, :] & (sure >= p.sure_votes))
+        if not len(rj):
+            return
+        lab_r = block.label_max[rs]
+        hit = block.rows[rj, rs]
+        self.done[hit] = True
+        ok_r = ~p.context.label_set.is_dynamic[lab_r]
+        sel = self.rows_f[hit[ok_r]]
+        out.labels[sel] = lab_r[ok_r]
+        out.confidences[sel] = 1.0
+
+    def vote(self, block: CellBlock) -> None:
+        """The full vote over a block's 27-cell candidates."""
+        p, v, out = self.prop, self.voters, self.out
+        C = p.context.label_set.num_classes
+        dynamic = p.context.label_set.is_dynamic
+        neg_scale = np.float32(-1.0 / (p.d_p * p.d_p))
+        kernel = np.exp if p.kernel == "exp" else np.exp2
+        mw = np.float32(p.min_weight)
+        cand = block.cand
+        d2 = block_sq_dists(block, self.q_t, np.take(v.xyz_t, cand, axis=1))  # (k, Cn)
+        r2_c = np.take(v.r2, cand)
+        conf_c = np.take(v.conf, cand)
+        code_c = block.owner() * C + np.take(v.labels, cand)  # (Cn,) sub-group * C + label
+        k, s = block.rows.shape
+        nc = k * s
+        resolved = None
+        if p.confidence == "sum":
+            # sub-groups whose possible voters all carry one label L ("uniform") and rows with enough
+            # sure votes need no weights: the label is L and the clipped summed weight is 1
+            seg = np.r_[0, np.cumsum(block.counts)[:-1]]
+            vl = np.take(v.voter_labels, cand)
+            lmax = np.maximum.reduceat(vl, seg)
+            lmin = np.minimum.reduceat(np.where(vl >= 0, vl, C), seg)
+            uniform = lmin == lmax  # (s,)
+            if uniform.any():
+                sure = np.add.reduceat(d2 <= np.take(v.r2_in, cand)[None, :], seg, axis=1, dtype=np.int32)
+                resolved = uniform[None, :] & (sure >= p.sure_votes)  # (k, s)
+                if resolved.any():
+                    rj, rs = np.nonzero(resolved)
+                    lab_r = lmax[rs]
+                    ok_r = ~dynamic[lab_r]
+                    sel = self.rows_f[block.rows[rj[ok_r], rs[ok_r]]]
+                    out.labels[sel] = lab_r[ok_r]
+                    out.confidences[sel] = 1.0
+                else:
+                    resolved = None
+        sums = np.zeros((k, s, C), np.float64)
+        csum = np.zeros((k, s, C), np.float64) if p.confidence == "mean" else None
+        cnt = np.zeros((k, s, C), np.int64) if p.confidence == "mean" else None
+        for j in range(k):  # row j of the block: its bins are sums[j] (sub-group, label)
+            if resolved is None:
+                cc = np.flatnonzero(d2[j] <= r2_c)
+            elif resolved[j].all():
+                continue
+            else:
+                open_c = np.repeat(~resolved[j], block.counts)  # candidates of unresolved sub-groups
+                cc = np.flatnonzero((d2[j] <= r2_c) & open_c)
+            if not len(cc):
+                continue
+            # the same float32 operations as weights(): conf * K(-(d2 / d_p^2))
+            w = np.take(d2[j], cc)
+            np.multiply(w, neg_scale, out=w)
+            kernel(w, out=w)
+            cj = np.take(conf_c, cc)
+            np.multiply(cj, w, out=w)
+            idx = np.take(code_c, cc)
+            keep = w > mw
+            if not keep.all():
+                idx, w, cj = idx[keep], w[keep], cj[keep]
+            sums[j] = np.bincount(idx, weights=w, minlength=s * C).reshape(s, C)
+            if csum is not None:
+                csum[j] = np.bincount(idx, weights=cj, minlength=s * C).reshape(s, C)
+                cnt[j] = np.bincount(idx, minlength=s * C).reshape(s, C)
+        sums = sums.reshape(nc, C)
+        best = sums.argmax(axis=1)
+        pick = np.arange(nc), best
+        best_w = sums[pick]
+        good = (best_w > 0) & ~dynamic[best]
+        if p.confidence == "sum":
+            cval = np.minimum(best_w, 1.0)
+        else:
+            csum_b = csum.reshape(nc, C)[pick]
+            cnt_b = cnt.reshape(nc, C)[pick]
+            cval = np.where(cnt_b > 0, csum_b / np.maximum(cnt_b, 1), 0.0)
+        sel = self.rows_f[block.rows.ravel()[good]]
+        out.labels[sel] = best[good]
+        out.confidences[sel] = cval[good].astype(np.float32)
