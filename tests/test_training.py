@@ -327,3 +327,17 @@ def test_crashed_run_resumes_to_the_uninterrupted_result(seq, tmp_path, registry
     a = net_state(tmp_path / "full/checkpoints/last.ckpt")
     b = net_state(tmp_path / "crash/checkpoints/last.ckpt")
     assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
+
+
+def test_training_sweep_runs_jobs_in_parallel_with_the_joblib_launcher(seq, tmp_path):
+    # the "sweeps run in parallel through a Hydra launcher plugin": two jobs in two worker processes
+    pytest.importorskip("hydra_plugins.hydra_joblib_launcher", reason="hydra-joblib-launcher not installed")
+    sweep = tmp_path / "sweep"
+    res = run_cli(["labelprop-train", "-m", f"dataset.root={seq}", "pipeline=single_scan", "segmenter=srunet_small",
+                   "trainer.fast_dev_run=true", "trainer.accelerator=cpu", "data.num_workers=0", "data.batch_size=1",
+                   f"data.cache_dir={tmp_path / 'cache'}", "progress=false", "seed=0,1", "hydra/launcher=joblib",
+                   "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={sweep}"], timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "Joblib.Parallel(n_jobs=2" in (res.stdout + res.stderr)
+    seeds = sorted(json.loads((sweep / job / "metrics.json").read_text())["seed"] for job in ("0", "1"))
+    assert seeds == [0, 1]

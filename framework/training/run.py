@@ -177,7 +177,7 @@ def train(cfg: Any, registry: Any = None, out_dir: Optional[Path] = None) -> Dic
     metadata = segmenter_metadata(segmenter)
     metadata.update({"classes": list(label_set.classes), "reflectivity": options.reflectivity,
                      "sensor": str(cfg.data.get("sensor") or train_spec.dataset.get("root", "")),
-                     "pipeline_mode": train_spec.mode})
+                     "seed": seed, "pipeline_mode": train_spec.mode})
     module = SegmenterModule(segmenter, optim, metadata, label_set.classes)
 
     ckpt_path = None
@@ -221,7 +221,7 @@ def train(cfg: Any, registry: Any = None, out_dir: Optional[Path] = None) -> Dic
         weights = torch.as_tensor(optim.weights_for(dm.class_frequencies()))
 
     metrics: Dict[str, Any] = {
-        "pipeline_mode": train_spec.mode, "backbone": metadata["backbone"], "features": metadata["features"],
+        "seed": seed, "pipeline_mode": train_spec.mode, "backbone": metadata["backbone"], "features": metadata["features"],
         "reflectivity": options.reflectivity,
         "train_samples": len(dm.train_store) if dm.train_store is not None else None,
         "val_samples": len(dm.val_store) if dm.val_store is not None else (None if val_spec is not None else 0),
