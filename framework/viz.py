@@ -139,6 +139,138 @@ def stack_images(images: Sequence[np.ndarray], gap: int = 4, background: Sequenc
     return np.concatenate(parts, axis=0)
 
 
+# A 5 x 7 pixel font for chart labels (upper case, digits, a few signs); read-only.
+_GLYPHS = {
+    "0": ["01110", "10001", "10011", "10101", "11001", "10001", "01110"],
+    "1": ["00100", "01100", "00100", "00100", "00100", "00100", "01110"],
+    "2": ["01110", "10001", "00001", "00010", "00100", "01000", "11111"],
+    "3": ["11110", "00001", "00001", "01110", "00001", "00001", "11110"],
+    "4": ["00010", "00110", "01010", "10010", "11111", "00010", "00010"],
+    "5": ["11111", "10000", "11110", "00001", "00001", "10001", "01110"],
+    "6": ["00110", "01000", "10000", "11110", "10001", "10001", "01110"],
+    "7": ["11111", "00001", "00010", "00100", "01000", "01000", "01000"],
+    "8": ["01110", "10001", "10001", "01110", "10001", "10001", "01110"],
+    "9": ["01110", "10001", "10001", "01111", "00001", "00010", "01100"],
+    "A": ["01110", "10001", "10001", "11111", "10001", "10001", "10001"],
+    "B": ["11110", "10001", "10001", "11110", "10001", "10001", "11110"],
+    "C": ["01110", "10001", "10000", "10000", "10000", "10001", "01110"],
+    "D": ["11100", "10010", "10001", "10001", "10001", "10010", "11100"],
+    "E": ["11111", "10000", "10000", "11110", "10000", "10000", "11111"],
+    "F": ["11111", "10000", "10000", "11110", "10000", "10000", "10000"],
+    "G": ["01110", "10001", "10000", "10111", "10001", "10001", "01111"],
+    "H": ["10001", "10001", "10001", "11111", "10001", "10001", "10001"],
+    "I": ["01110", "00100", "00100", "00100", "00100", "00100", "01110"],
+    "J": ["00111", "00010", "00010", "00010", "00010", "10010", "01100"],
+    "K": ["10001", "10010", "10100", "11000", "10100", "10010", "10001"],
+    "L": ["10000", "10000", "10000", "10000", "10000", "10000", "11111"],
+    "M": ["10001", "11011", "10101", "10101", "10001", "10001", "10001"],
+    "N": ["10001", "10001", "11001", "10101", "10011", "10001", "10001"],
+    "O": ["01110", "10001", "10001", "10001", "10001", "10001", "01110"],
+    "P": ["11110", "10001", "10001", "11110", "10000", "10000", "10000"],
+    "Q": ["01110", "10001", "10001", "10001", "10101", "10010", "01101"],
+    "R": ["11110", "10001", "10001", "11110", "10100", "10010", "10001"],
+    "S": ["01111", "10000", "10000", "01110", "00001", "00001", "11110"],
+    "T": ["11111", "00100", "00100", "00100", "00100", "00100", "00100"],
+    "U": ["10001", "10001", "10001", "10001", "10001", "10001", "01110"],
+    "V": ["10001", "10001", "10001", "10001", "10001", "01010", "00100"],
+    "W": ["10001", "10001", "10001", "10101", "10101", "10101", "01010"],
+    "X": ["10001", "10001", "01010", "00100", "01010", "10001", "10001"],
+    "Y": ["10001", "10001", "01010", "00100", "00100", "00100", "00100"],
+    "Z": ["11111", "00001", "00010", "00100", "01000", "10000", "11111"],
+    " ": ["00000"] * 7,
+    "(": ["00010", "00100", "01000", "01000", "01000", "00100", "00010"],
+    ")": ["01000", "00100", "00010", "00010", "00010", "00100", "01000"],
+    "-": ["00000", "00000", "00000", "11111", "00000", "00000", "00000"],
+    "_": ["00000", "00000", "00000", "00000", "00000", "00000", "11111"],
+    ".": ["00000", "00000", "00000", "00000", "00000", "01100", "01100"],
+    "%": ["11000", "11001", "00010", "00100", "01000", "10011", "00011"],
+    "/": ["00000", "00001", "00010", "00100", "01000", "10000", "00000"],
+    ":": ["00000", "01100", "01100", "00000", "01100", "01100", "00000"],
+    "+": ["00000", "00100", "00100", "11111", "00100", "00100", "00000"],
+    ",": ["00000", "00000", "00000", "00000", "01100", "00100", "01000"],
+}
+
+
+def text_mask(text: str, scale: int = 2) -> np.ndarray:
+    """``(7 * scale, 6 * scale * len(text))`` bool pixels of ``text`` (lower case drawn as upper case;
+    characters without a glyph as blanks)."""
+    blank = _GLYPHS[" "]
+    cols = []
+    for ch in text.upper():
+        rows = _GLYPHS.get(ch, blank)
+        glyph = np.array([[c == "1" for c in row] + [False] for row in rows], bool)  # 1 px spacing
+        cols.append(glyph)
+    mask = np.concatenate(cols, axis=1) if cols else np.zeros((7, 0), bool)
+    return np.kron(mask, np.ones((scale, scale), bool)).astype(bool)
+
+
+def draw_text(img: np.ndarray, text: str, x: int, y: int, color: Sequence[int] = (0, 0, 0), scale: int = 2,
+              anchor: str = "left") -> None:
+    """Draw ``text`` into ``img`` ``(H, W, 3)`` uint8 in place, top at row ``y``; ``x`` is the left edge,
+    the centre (``anchor="center"``) or the right edge (``"right"``). Clipped to the image."""
+    mask = text_mask(text, scale)
+    h, w = mask.shape
+    x0 = int(x) - (w // 2 if anchor == "center" else w if anchor == "right" else 0)
+    y0 = int(y)
+    ys, xs = np.nonzero(mask)
+    ys, xs = ys + y0, xs + x0
+    ok = (ys >= 0) & (ys < img.shape[0]) & (xs >= 0) & (xs < img.shape[1])
+    img[ys[ok], xs[ok]] = np.asarray(color, np.uint8)
+
+
+def bar_chart(groups: Sequence[str], series: Sequence[str], values: np.ndarray, colors: np.ndarray,
+              title: str = "", y_label: str = "", y_max: Optional[float] = None, plot_height: int = 240,
+              bar_width: int = 22) -> np.ndarray:
+    """A grouped bar chart as an ``(H, W, 3)`` uint8 image.
+
+    Args:
+        groups: ``G`` group names along x (e.g. sensors).
+        series: ``S`` series names (e.g. methods), one bar per group each, in the legend.
+        values: ``(S, G)`` float; NaN draws no bar.
+        colors: ``(S, 3)`` uint8 bar colours.
+    """
+    values = np.asarray(values, np.float64).reshape(len(series), len(groups))
+    top = y_max if y_max is not None else (np.nanmax(values) * 1.15 if np.isfinite(values).any() else 1.0)
+    top = max(float(top), 1e-9)
+    n_s, n_g = values.shape
+    group_w = max(n_s * bar_width + 24, 12 * max((len(g) for g in groups), default=1) + 16)
+    left, right, legend_h = 56, 16, 18 * n_s + 8
+    head = 34 if title else 8
+    width = max(left + n_g * group_w + right, left + 12 * max((len(s) for s in series), default=1) + 40)
+    height = head + legend_h + plot_height + 44
+    img = np.full((height, width, 3), 255, np.uint8)
+    if title:
+        draw_text(img, title, width // 2, 8, (0, 0, 0), 2, "center")
+    for i, name in enumerate(series):  # legend
+        y = head + 18 * i
+        img[y:y + 12, left:left + 12] = np.asarray(colors[i], np.uint8)
+        draw_text(img, name, left + 20, y, (0, 0, 0), 2)
+    y_base = head + legend_h + plot_height
+    step = 10 ** np.floor(np.log10(top)) if top >= 1 else top / 4
+    if top / step < 3:
+        step /= 2
+    tick = 0.0
+    while tick <= top + 1e-9:  # horizontal grid lines and y ticks
+        y = int(round(y_base - tick / top * plot_height))
+        img[y, left - 4:width - right] = (225, 225, 225) if tick > 0 else (0, 0, 0)
+        draw_text(img, f"{tick:g}", left - 8, y - 7, (80, 80, 80), 2, "right")
+        tick += step
+    if y_label:
+        draw_text(img, y_label, 4, head + legend_h - 16, (80, 80, 80), 1)
+    for g, name in enumerate(groups):
+        x0 = left + 12 + g * group_w + (group_w - 24 - n_s * bar_width) // 2
+        for i in range(n_s):
+            v = values[i, g]
+            if not np.isfinite(v):
+                continue
+            h = int(round(min(max(v, 0.0), top) / top * plot_height))
+            xa = x0 + i * bar_width
+            img[y_base - h:y_base, xa:xa + bar_width - 3] = np.asarray(colors[i], np.uint8)
+            draw_text(img, f"{v:.0f}", xa + (bar_width - 3) // 2, y_base - h - 9, (40, 40, 40), 1, "center")
+        draw_text(img, name, x0 + n_s * bar_width // 2, y_base + 8, (0, 0, 0), 2, "center")
+    return img
+
+
 def write_ply(path: PathLike, points: np.ndarray, colors: Optional[np.ndarray] = None, binary: bool = True) -> None:
     """Write ``(N, 3)`` points with optional ``(N, 3)`` uint8 colours as a PLY file (binary little-endian or ASCII)."""
     pts = np.asarray(points, np.float32).reshape(-1, 3)

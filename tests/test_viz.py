@@ -7,7 +7,9 @@ import zlib
 import numpy as np
 import pytest
 
-from labelprop.viz import bev_image, colorize, range_image, read_ply, read_png, stack_images, write_ply, write_png
+from labelprop.viz import (
+    bar_chart, bev_image, colorize, draw_text, range_image, read_ply, read_png, stack_images, text_mask, write_ply, write_png,
+)
 
 
 def test_png_round_trip_and_structure(tmp_path):
@@ -81,3 +83,23 @@ def test_ply_round_trip(tmp_path, binary):
     assert c3 is None and len(p3) == 50
     with pytest.raises(ValueError):
         write_ply(tmp_path / "x.ply", pts, cols[:3])
+
+
+def test_text_is_drawn_with_the_font_and_clipped():
+    one = text_mask("1", scale=1)
+    assert one.shape == (7, 6) and one[:, 2].all() and not one[:, 5].any()  # the stem, then 1 px spacing
+    assert text_mask("ab", 2).shape == (14, 24) and np.array_equal(text_mask("ab"), text_mask("AB"))
+    img = np.zeros((10, 10, 3), np.uint8)
+    draw_text(img, "888", 5, 5, (255, 0, 0))  # mostly outside: clipped, no error
+    assert img[5:, 5:, 0].any() and not img[:5].any() and not img[:, :5].any()
+
+
+def test_bar_chart_bar_heights_follow_the_values():
+    colors = np.array([[200, 0, 0], [0, 0, 200]], np.uint8)
+    values = np.array([[10.0, 40.0], [20.0, np.nan]])
+    img = bar_chart(["a", "b"], ["s1", "s2"], values, colors, y_max=40.0, plot_height=200)
+    red = np.all(img == colors[0], axis=2)[:, 68:].sum(axis=0)  # per column; the legend swatches end at x=67
+    blue = np.all(img == colors[1], axis=2)[:, 68:].sum(axis=0)
+    # 10 and 40 of 40 over 200 px; 20 of 40; the NaN draws no bar; every bar is 19 px wide
+    assert sorted(set(red[red > 0].tolist())) == [50, 200] and (red > 0).sum() == 2 * 19
+    assert set(blue[blue > 0].tolist()) == {100} and (blue > 0).sum() == 19
