@@ -27,13 +27,18 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
     k = int(min(k, r))
     # k-means++ seeding
     centres = np.empty((k, x.shape[1]), np.float64)
+    xn = np.einsum("ij,ij->i", x, x)
+
+    def sq_dist(c: np.ndarray) -> np.ndarray:  # |x - c|^2 = |x|^2 - 2 x.c + |c|^2: one matrix-vector product
+        return np.maximum(xn - 2.0 * (x @ c) + float(c @ c), 0.0)
+
     centres[0] = x[rng.integers(r)]
-    d2 = ((x - centres[0]) ** 2).sum(1)
+    d2 = sq_dist(centres[0])
     for c in range(1, k):
         total = d2.sum()
         idx = rng.integers(r) if total <= 0 else int(np.searchsorted(np.cumsum(d2), rng.random() * total))
         centres[c] = x[min(idx, r - 1)]
-        d2 = np.minimum(d2, ((x - centres[c]) ** 2).sum(1))
+        np.minimum(d2, sq_dist(centres[c]), out=d2)
     cf = centres
     assign = np.full(r, -1, np.int64)
     rows = np.arange(r)
@@ -54,7 +59,7 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
             cf[nonempty, d] = sums[nonempty] / counts[nonempty]
         empty = np.flatnonzero(~nonempty)
         if len(empty):  # re-seed empty clusters with the worst-fitted points
-            err = score[rows, assign] + np.einsum("ij,ij->i", x, x)
+            err = score[rows, assign] + xn
             far = np.argsort(-err)[: len(empty)]
             cf[empty[: len(far)]] = x[far]
     return assign
