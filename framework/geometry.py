@@ -462,6 +462,7 @@ class CellPlan:
         col_cnt: ``(g, 9)`` int64 table entries of each column.
         col_cell, col_ncell: ``(g, 9)`` int64 first directory cell of each column and its
             number of occupied cells (0..3), see :class:`CellDirectory`.
+        cell_key: ``(g,)`` int64 each group's own cell key (a table key without its in-cell bits).
         label_min, label_max: ``(g,)`` int64 label range over each group's 27 cells
             (see :meth:`with_labels`), or None.
     """
@@ -473,13 +474,14 @@ class CellPlan:
     col_cnt: np.ndarray
     col_cell: np.ndarray
     col_ncell: np.ndarray
+    cell_key: np.ndarray
     label_min: Optional[np.ndarray] = None
     label_max: Optional[np.ndarray] = None
 
     def _groups(self, groups: np.ndarray, order: np.ndarray, starts: np.ndarray, gcount: np.ndarray) -> "CellPlan":
         lab = self.label_min is not None
         return CellPlan(order, starts, gcount, self.col_lo[groups], self.col_cnt[groups], self.col_cell[groups],
-                        self.col_ncell[groups], self.label_min[groups] if lab else None,
+                        self.col_ncell[groups], self.cell_key[groups], self.label_min[groups] if lab else None,
                         self.label_max[groups] if lab else None)
 
     def subset(self, active: np.ndarray) -> "CellPlan":
@@ -511,7 +513,22 @@ class CellPlan:
         g_max = np.where(nonempty, col_max, -1).max(axis=1, initial=-1)
         g_min = np.where(nonempty, col_min, big).min(axis=1, initial=big)
         return CellPlan(self.order, self.starts, self.gcount, self.col_lo, self.col_cnt, self.col_cell,
-                        self.col_ncell, g_min, g_max)
+                        self.col_ncell, self.cell_key, g_min, g_max)
+
+    def own_cells(self, table: KeyTable) -> "CellPlan":
+        """The same groups with each group's candidates cut down to its own cell (an inexact search:
+        for the propagator's first pass, whose decisions hold whatever the other cells add).
+        Label ranges, when present, stay those of the full 27-cell neighbourhood."""
+        directory = table.directory()
+        lo = np.zeros_like(self.col_lo)
+        cnt = np.zeros_like(self.col_cnt)
+        if len(directory.cell_keys) and len(self.cell_key):
+            i = np.minimum(np.searchsorted(directory.cell_keys, self.cell_key), len(directory.cell_keys) - 1)
+            hit = directory.cell_keys[i] == self.cell_key
+            lo[:, 4] = np.where(hit, directory.starts[i], 0)
+            cnt[:, 4] = np.where(hit, directory.starts[i + 1] - directory.starts[i], 0)
+        return CellPlan(self.order, self.starts, self.gcount, lo, cnt, self.col_cell, self.col_ncell, self.cell_key,
+                        self.label_min, self.label_max)
 
 
 def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) -> CellPlan:
@@ -550,7 +567,8 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
         col_cell[:, c] = np.searchsorted(directory.cell_keys, base + (off - 1), side="left")
         col_hi[:, c] = np.searchsorted(directory.cell_keys, base + (off + 1), side="right")
     col_lo = directory.starts[col_cell]
-    return CellPlan(order, starts, gcount, col_lo, directory.starts[col_hi] - col_lo, col_cell, col_hi - col_cell)
+    return CellPlan(order, starts, gcount, col_lo, directory.starts[col_hi] - col_lo, col_cell, col_hi - col_cell,
+                    base)
 
 
 def radius_blocks(

@@ -17,7 +17,7 @@ the accumulator's incremental voxel index when the reference carries one.
 Implementation (numpy, exact; see docs/performance.md): the reference is read in
 key-table order; each point gets a prefilter radius ``d^2 < d_p^2 ln(c_i / min_weight)``
 (widened by a rounding margin; the exact float32 test ``w > min_weight`` decides).
-With ``confidence="sum"`` a first pass resolves, from the query's own cell column
+With ``confidence="sum"`` a first pass resolves, from the query's own cell
 only, the queries whose whole 27-cell neighbourhood holds one voter label ``L``
 and that have ``ceil(1 / min_weight)`` votes that pass for sure: their result is
 ``L`` with confidence ``min(sum, 1) = 1``, exactly what the full vote gives. The
@@ -219,16 +219,17 @@ class _Job:
     def run(self, plan: CellPlan) -> None:
         p = self.prop
         if p.confidence == "sum":
-            for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, columns=(4,),
-                                       plan=plan):
+            # the own cell holds under half of the own column's candidates and decides 99 % as many queries
+            for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs,
+                                       plan=plan.own_cells(self.table)):
                 self.sure_pass(block)
             plan = plan.subset(~self.done)  # the same queries' indices: rows stay valid for rows_f and q_t
         for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, plan=plan):
             self.vote(block)
 
     def sure_pass(self, block: CellBlock) -> None:
-        """Pass 1, the query's own column only: a query whose whole neighbourhood holds one voter
-        label L ("uniform") and that has enough sure votes (d^2 <= r2_in) there is labelled L with
+        """Pass 1, the query's own cell only: a query whose whole 27-cell neighbourhood holds one voter
+        label L ("uniform") and that has enough sure votes (d^2 <= r2_in) in its cell is labelled L with
         confidence min(sum, 1) = 1, whatever the other candidates add; the others go to :meth:`vote`."""
         p, v, out = self.prop, self.voters, self.out
         uniform = block.label_min == block.label_max  # (s,)
