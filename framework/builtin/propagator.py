@@ -266,15 +266,14 @@ class _Job:
         k, s = block.rows.shape
         nc = k * s
         resolved = None
-        if p.confidence == "sum":
-            # sub-groups whose possible voters all carry one label L ("uniform") and rows with enough
-            # sure votes need no weights: the label is L and the clipped summed weight is 1
-            seg = np.r_[0, np.cumsum(block.counts)[:-1]]
-            vl = np.take(v.voter_labels, cand)
-            lmax = np.maximum.reduceat(vl, seg)
-            lmin = np.minimum.reduceat(np.where(vl >= 0, vl, C), seg)
-            uniform = lmin == lmax  # (s,)
+        if p.confidence == "sum" and block.label_min is not None:
+            # sub-groups whose possible voters all carry one label L ("uniform": the plan's label range over
+            # the same 27 cells) and rows with enough sure votes need no weights: the label is L and the
+            # clipped summed weight is 1
+            lmax = block.label_max
+            uniform = block.label_min == lmax  # (s,)
             if uniform.any():
+                seg = np.r_[0, np.cumsum(block.counts)[:-1]]
                 sure = np.add.reduceat(d2 <= np.take(v.r2_in, cand)[None, :], seg, axis=1, dtype=np.int32)
                 resolved = uniform[None, :] & (sure >= p.sure_votes)  # (k, s)
                 if resolved.any():
