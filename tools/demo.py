@@ -37,7 +37,7 @@ SENSORS = ["hdl64", "solid_state"]
 METHODS = {
     # method -> (pipeline, segmenter, checkpoint name shipped with the plugin); docs/results.md says how each was made
     "3DLabelProp (KPConv)": ("labelprop", "kpconv_small", "demo"),
-    "single-scan (SRU-Net)": ("single_scan", "srunet_small", "demo_single_scan"),
+    "single-scan (KPConv)": ("single_scan", "kpconv_small", "demo_single_scan"),
 }
 CORRECT, WRONG, UNLABELLED = (40, 90, 230), (230, 40, 40), (90, 90, 90)
 
