@@ -5,7 +5,7 @@ Everything runs offline on CPU from shipped code and checkpoints:
 
 1. `labelprop-simulate` (through its Python API) renders the same drive (scene
    seed never used in training) with `hdl64`, the training sensor, and
-   `solid_state`, a sensor the model never saw.
+   `hdl32`, a sensor the models never saw (32 beams instead of 64).
 2. For each sensor, `pipeline=labelprop` with the cluster-trained demo model and
    `pipeline=single_scan` with the scan-trained demo model.
 3. A table (mIoU per sensor per method, Hz) on stdout and in demo-out/results.md;
@@ -33,7 +33,7 @@ from labelprop.registry import Registry
 log = logging.getLogger("labelprop.demo")
 
 DEMO_SCENE_SEED = 90210  # never used to make training data (docs/results.md lists the training seeds)
-SENSORS = ["hdl64", "solid_state"]
+SENSORS = ["hdl64", "hdl32"]  # hdl32: unseen; the sensor-shift table shows the widest single-scan drop there
 METHODS = {
     # method -> (pipeline, segmenter, checkpoint name shipped with the plugin); docs/results.md says how each was made
     "3DLabelProp (KPConv)": ("labelprop", "kpconv_small", "demo"),

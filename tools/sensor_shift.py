@@ -35,6 +35,8 @@ METHODS = {
     "3DLabelProp (KPConv)": ("labelprop", "kpconv_small", "demo"),
     "single-scan (KPConv)": ("single_scan", "kpconv_small", "demo_single_scan"),
     "pseudo-dense (KPConv)": ("pseudo_dense", "kpconv_small", "demo_pseudo_dense"),
+    # the cluster-trained model on whole pseudo-dense clouds (densified clusters are pseudo-dense too)
+    "pseudo-dense (KPConv, cluster model)": ("pseudo_dense", "kpconv_small", "demo"),
     "single-scan (SRU-Net)": ("single_scan", "srunet_small", "demo_single_scan"),
 }
 
@@ -54,7 +56,7 @@ def run(out: Path, frames: int, sensors: List[str], methods: List[str]) -> List[
                 [f"dataset.root={data}", f"dataset.num_frames={frames}", f"pipeline={mode}",
                  f"segmenter={segmenter}", f"segmenter.checkpoint={ckpt}", "segmenter.device=cpu",
                  "progress=false", "output.labels=false"],
-                out_dir=out / "runs" / f"{sensor}_{mode}_{segmenter}", registry=registry,
+                out_dir=out / "runs" / f"{sensor}_{mode}_{segmenter}_{ckpt}", registry=registry,
             )
             rows.append({"sensor": sensor, "method": method, "miou": metrics["miou"], "hz": metrics["hz"],
                          "iou": metrics["iou"], "frames": metrics["frames"]})
