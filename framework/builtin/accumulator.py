@@ -13,8 +13,8 @@ Updated incrementally per frame:
 
 No step re-sorts or re-hashes the whole cloud; memory is bounded by the window.
 The :class:`~labelprop.geometry.VoxelIndex` travels as ``ReferenceCloud.index``:
-propagator and densifier ask it for key tables at their cell sizes and get
-them maintained incrementally from then on.
+the propagator and the densifier read its 0.25 m table (built here); a stage
+asking for another cell size gets a table maintained incrementally from then on.
 """
 
 from __future__ import annotations
