@@ -247,8 +247,8 @@ class KeyTable:
             ``(pos (T,) int64, counts (S,) int64)``: the positions of every entry whose
             cell intersects each box, box by box. They are exactly the box's voxels
             when the box edges lie on cell edges (:meth:`aligned`); otherwise the
-            caller filters by coordinates. Each cell column ``(cx, cy)`` of a box is
-            one key range (z is the fastest cell axis), found by two searches.
+            caller filters by coordinates. Each x-slab of a box is one range of the
+            cell directory (two searches), filtered by the cells' z.
         """
         lo = np.asarray(lo, np.int64).reshape(-1, 3)
         hi = np.asarray(hi, np.int64).reshape(-1, 3)
@@ -257,21 +257,28 @@ class KeyTable:
             return np.zeros(0, np.int64), np.zeros(s, np.int64)
         layout = self.layout
         clo, chi = layout.cells(lo), layout.cells(hi)
-        nx, ny = chi[:, 0] - clo[:, 0] + 1, chi[:, 1] - clo[:, 1] + 1
-        ncol = nx * ny
-        box = np.repeat(np.arange(s), ncol)
-        r = np.arange(len(box)) - np.repeat(np.cumsum(ncol) - ncol, ncol)
-        # cell keys are bit fields (cx, cy, cz): column (cx + i, cy + j) of a box is its first column's
-        # cell-key range shifted by a constant (see cell_plan); searched in the cell directory
-        shift_x, shift_y = layout.cell_bits[2] + layout.cell_bits[1], layout.cell_bits[2]
+        nx = chi[:, 0] - clo[:, 0] + 1
+        box = np.repeat(np.arange(s), nx)  # one (box, cx) slab per row
+        cx = clo[box, 0] + (np.arange(len(box)) - np.repeat(np.cumsum(nx) - nx, nx))
+        # cell keys are bit fields (cx, cy, cz): the cells (cx, cy_lo.., cz_lo) .. (cx, cy_hi, cz_hi) are one
+        # range of the cell directory (two searches per slab); it also holds the cells of the slab's
+        # columns above and below the box, dropped by their cz
         sb = sum(layout.sub_bits)
         directory = self.directory()
-        first_lo = layout.pack(clo, np.zeros_like(clo)) >> sb
-        first_hi = layout.pack(np.column_stack([clo[:, :2], chi[:, 2]]), np.zeros_like(clo)) >> sb
-        step = ((r // ny[box]) << shift_x) + ((r % ny[box]) << shift_y)
-        a = directory.starts[np.searchsorted(directory.cell_keys, first_lo[box] + step, side="left")]
-        cnt = directory.starts[np.searchsorted(directory.cell_keys, first_hi[box] + step, side="right")] - a
-        return expand_ranges(a, cnt), np.bincount(box, weights=cnt, minlength=s).astype(np.int64)
+        zero = np.zeros((len(box), 3), np.int64)
+        first = layout.pack(np.column_stack([cx, clo[box, 1], clo[box, 2]]), zero) >> sb
+        last = layout.pack(np.column_stack([cx, chi[box, 1], chi[box, 2]]), zero) >> sb
+        c0 = np.searchsorted(directory.cell_keys, first, side="left")
+        c1 = np.searchsorted(directory.cell_keys, last, side="right")
+        cells = expand_ranges(c0, c1 - c0)  # directory cells of each slab, slab by slab
+        owner = box[np.repeat(np.arange(len(box)), c1 - c0)]
+        cz_bits = layout.cell_bits[2]
+        cz = (directory.cell_keys[cells] & ((1 << cz_bits) - 1)) - (1 << (cz_bits - 1))  # unbiased (see pack)
+        inside = (cz >= clo[owner, 2]) & (cz <= chi[owner, 2])
+        cells, owner = cells[inside], owner[inside]
+        a = directory.starts[cells]
+        cnt = directory.starts[cells + 1] - a
+        return expand_ranges(a, cnt), np.bincount(owner, weights=cnt, minlength=s).astype(np.int64)
 
     def aligned(self, box_size: Sequence[int]) -> bool:
         """True when boxes of ``box_size`` grid voxels starting at multiples of it are unions of cells."""
