@@ -118,3 +118,16 @@ def test_memory_is_bounded_over_a_long_sequence():
         sizes.append(acc.memory_bytes())
     assert max(sizes[30:]) <= 1.1 * sizes[30]  # capacity reached early, then flat
     check_index(acc)
+
+
+def test_repeated_frame_numbers_evict_only_the_oldest_scan():
+    # two sequences fed without reset restart their frame numbers: the window is by insertion, not frame id
+    rng = np.random.default_rng(4)
+    acc = VoxelWindowAccumulator(num_scans=2)
+    scans = [scan(rng, n=500, x0=30.0 * i, spread=2.0) for i in range(3)]
+    for i, pts in enumerate(scans):
+        acc.insert(pts, np.full(len(pts), i), np.ones(len(pts), np.float32), 0, pose_at(30.0 * i))
+        check_index(acc)
+    ref = acc.reference()
+    assert set(np.unique(ref.labels).tolist()) == {1, 2}  # scan 0 left, scans 1 and 2 stay whole
+    assert (ref.labels == 1).sum() == len(np.unique(voxel_coords(scans[1], 0.05), axis=0))

@@ -37,11 +37,12 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class _Entry:
-    """One scan of the window: its frame, anchor position and the voxel keys it wrote."""
+    """One scan of the window: its frame, anchor position and insertion number (carried by its rows,
+    so that repeated frame numbers never mix two entries)."""
 
     frame: int
     anchor: np.ndarray  # (3,) float64 sensor position when the entry was opened
-    keys: np.ndarray  # (n,) int64 keys in the primary table layout
+    seq: int
 
 
 @register("accumulator", "voxel_window")
@@ -92,12 +93,14 @@ class VoxelWindowAccumulator(Accumulator):
         self._frames = np.zeros(0, np.int64)
         self._intensity = np.zeros(0, np.float32)
         self._keys = np.zeros(0, np.int64)  # each row's key in the primary table's layout
+        self._seq = np.zeros(0, np.int64)  # each row's window entry (its _Entry.seq)
+        self._next_seq = 0
         self._entries: Deque[_Entry] = deque()
         self.index = VoxelIndex(self.grid_size, self._live_coords)
         k = self.index.cells_for([self.index_cell] * 3)
         self._primary: KeyTable = self.index.table(k)
 
-    _ROW_ARRAYS = ("_xyz", "_labels", "_conf", "_frames", "_intensity", "_keys")
+    _ROW_ARRAYS = ("_xyz", "_labels", "_conf", "_frames", "_intensity", "_keys", "_seq")
 
     def _live_coords(self) -> Tuple[np.ndarray, np.ndarray]:
         m = self._m
@@ -130,7 +133,7 @@ class VoxelWindowAccumulator(Accumulator):
     def memory_bytes(self) -> int:
         """Bytes held: allocated point arrays, key tables and per-scan key lists."""
         arrays = sum(getattr(self, n).nbytes for n in self._ROW_ARRAYS)
-        return arrays + self.index.nbytes + sum(e.keys.nbytes for e in self._entries)
+        return arrays + self.index.nbytes
 
     # ----------------------------------------------------------------------------------
     def insert(
@@ -168,6 +171,8 @@ class VoxelWindowAccumulator(Accumulator):
 
         # window bookkeeping: the min-motion rule replaces the newest entry
         anchor = centre.copy()
+        seq = self._next_seq
+        self._next_seq += 1
         if self.min_motion > 0 and self._entries:
             last = self._entries[-1]
             if np.linalg.norm(centre - last.anchor) < self.min_motion:
@@ -200,27 +205,25 @@ class VoxelWindowAccumulator(Accumulator):
             self._frames[slots] = int(frame)
             self._intensity[slots] = 0.0 if intensity is None else np.asarray(intensity, np.float32)[rows]
             self._keys[slots] = keys
+            self._seq[slots] = seq
             self.index.insert(take_rows(coords, new), slots[new], known=tab, keys=keys[new], pos=pos[new])
-        else:
-            keys = np.zeros(0, np.int64)
-        self._entries.append(_Entry(int(frame), anchor, keys))
+        self._entries.append(_Entry(int(frame), anchor, seq))
         while len(self._entries) > self.num_scans:
             self._evict(self._entries.popleft())
 
     def _evict(self, entry: _Entry) -> None:
-        """Delete the voxels ``entry`` still owns (newer scans may have taken some over)."""
-        if not len(entry.keys):
-            return
-        tab = self._primary
-        pos = tab.find(entry.keys)
-        pos = pos[pos >= 0]
-        slots = tab.slots[pos]
-        owned = self._frames[slots] == entry.frame
-        dead = np.sort(slots[owned])
+        """Delete the voxels ``entry`` still owns (newer scans may have taken some over): the rows
+        that carry its insertion number, found by one pass over them, no key search."""
+        m = self._m
+        dead = np.flatnonzero(self._seq[:m] == entry.seq)  # sorted rows
         if not len(dead):
             return
-        self.index.remove(lambda: voxel_coords(self._xyz[dead], self.grid_size), known=tab, pos=pos[owned])
-        m, e = self._m, len(dead)
+        tab = self._primary
+        dead_row = np.zeros(m, bool)
+        dead_row[dead] = True
+        self.index.remove(lambda: voxel_coords(self._xyz[dead], self.grid_size), known=tab,
+                          pos=np.flatnonzero(dead_row[tab.slots]))
+        e = len(dead)
         new_m = m - e
         tail_dead = np.zeros(e, bool)
         tail_dead[dead[dead >= new_m] - new_m] = True
