@@ -18,6 +18,12 @@ def test_bench_writes_every_suite(tmp_path):
     assert set(bench["suites"]) == {"geometric", "kpconv", "srunet"}
     for figures in bench["suites"].values():
         assert figures["suite_seconds"] > 0
+    geo = bench["suites"]["geometric"]
+    assert geo["source"] == "simulator:hdl64" and geo["frames_measured"] == 1  # 3 frames: the last (window of 2)
+    # the summary a person reads: per-stage ms, the total against the 100 ms goal
+    out = res.stdout + res.stderr
+    assert f"{geo['geometric_total_ms_median']:.1f} ms   (goal 100 ms: " in out
+    assert f"{geo['ms_per_frame_median']['propagator']:.1f} ms" in out
 
 
 def test_unknown_suite_is_one_line(tmp_path):

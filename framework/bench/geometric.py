@@ -217,7 +217,9 @@ def run(
     batch_sizes: List[int] = []
     residual: List[int] = []
     measured = 0
-    for i, scan in enumerate(scans):
+    from tqdm import tqdm
+
+    for i, scan in enumerate(tqdm(scans, total=frames, desc="geometric bench", unit="frame", disable=None)):
         ref = pipe.accumulator.reference()
         res = pipe.process(scan)
         if i < warm:
@@ -265,7 +267,7 @@ def run(
         # the street repeats every 30 m and the ego drives 1 m per frame: scan f + 30 equals scan f in the
         # sensor frame (static parts), so 30 generated scans, shifted along the road, make any length
         cycle = list(synthetic_street(30, seed + 1))
-        for f in range(memory_frames):
+        for f in tqdm(range(memory_frames), desc="reference memory", unit="frame", disable=None):
             scan = cycle[f % 30]
             pose = scan.pose.copy()
             pose[0, 3] = float(f)
@@ -306,7 +308,36 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     (out / "geometric.json").write_text(json.dumps(figures, indent=2))
     log.info("geometric benchmark:\n%s", json.dumps(figures, indent=2))
+    log.info("\n%s", summary(figures))
     return figures
+
+
+GOAL_MS = 100.0
+"""The issue's goal for all geometric stages together (10 Hz on 2 CPU cores)."""
+
+
+def summary(figures: Dict[str, object]) -> str:
+    """The figures a person reads first, as a small table."""
+    ms = figures["ms_per_frame_median"]
+    total = figures["geometric_total_ms_median"]
+    lines = [f"geometric stages on {figures['source']} ({figures['frames_measured']} frames measured, "
+             f"{figures['points_per_scan_median']:.0f} points per scan, reference {figures['reference_points_median']:.0f}):"]
+    lines += [f"  {k:<12s} {v:8.1f} ms" for k, v in ms.items()]
+    verdict = "met" if total <= GOAL_MS else f"NOT met, {total / GOAL_MS:.1f}x over"
+    lines.append(f"  {'total':<12s} {total:8.1f} ms   (goal {GOAL_MS:.0f} ms: {verdict})")
+    base = figures["baselines"]
+    if base.get("propagation_speedup"):
+        lines.append(f"  propagation vs cKDTree: {base['propagation_speedup']:.1f}x "
+                     f"(label agreement {base['propagation_label_agreement']:.3f})")
+    if base.get("kmeans_speedup"):
+        lines.append(f"  K-means vs kmeans2: {base['kmeans_speedup']:.2f}x")
+    mem = figures.get("memory") or {}
+    if "ratio_last_over_100" in mem:
+        last = [k for k in mem if k.startswith("frame_") and k.endswith("_mb") and k != "frame_100_mb"]
+        lines.append(f"  reference memory: {mem['frame_100_mb']:.2f} MB at frame 100, {mem[last[0]]:.2f} MB at "
+                     f"{last[0][6:-3]} (ratio {mem['ratio_last_over_100']:.6f})")
+    lines.append(f"  peak RSS {figures['peak_rss_mb']:.0f} MB")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":  # python -m labelprop.bench.geometric [root] [frames]
