@@ -544,8 +544,8 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
     The table's cells must be at least ``radius`` wide on each axis, so that a
     query's ball lies in the 27 cells around the query's own cell. Each group's 27
     cells are 9 contiguous key ranges (one per ``(dx, dy)`` column, ``dz`` in
-    -1..1), looked up with 18 ``searchsorted`` calls of sorted needles in the
-    table's :class:`CellDirectory`.
+    -1..1), looked up with 9 ``searchsorted`` calls of sorted needles in the
+    table's :class:`CellDirectory` (each column ends within 3 entries of its start).
     """
     layout = table.layout
     cell_m = np.asarray(layout.k, np.float64) * grid
@@ -569,10 +569,20 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
     base = layout.pack(gcells, np.zeros_like(gcells)) >> sum(layout.sub_bits)
     shift_x, shift_y = layout.cell_bits[2] + layout.cell_bits[1], layout.cell_bits[2]
 
+    keys = directory.cell_keys
+    u = len(keys)
     for c in range(9):  # column c = 3 * (dx + 1) + (dy + 1): cells (cx + dx, cy + dy, cz - 1 .. cz + 1)
         off = (c // 3 - 1) * (1 << shift_x) + (c % 3 - 1) * (1 << shift_y)
-        col_cell[:, c] = np.searchsorted(directory.cell_keys, base + (off - 1), side="left")
-        col_hi[:, c] = np.searchsorted(directory.cell_keys, base + (off + 1), side="right")
+        first = np.searchsorted(keys, base + (off - 1), side="left")
+        # the column's cells are the (at most 3) directory entries from `first` with keys <= (.., cz + 1):
+        # three gathers instead of a second search
+        last_key = base + (off + 1)
+        n = np.zeros(g, np.int64)
+        for j in range(3 if u else 0):
+            at = first + j
+            n += (at < u) & (keys[np.minimum(at, u - 1)] <= last_key)
+        col_cell[:, c] = first
+        col_hi[:, c] = first + n
     col_lo = directory.starts[col_cell]
     return CellPlan(order, starts, gcount, col_lo, directory.starts[col_hi] - col_lo, col_cell, col_hi - col_cell,
                     base)
