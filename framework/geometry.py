@@ -286,9 +286,14 @@ class KeyTable:
 
     def reassign(self, coords: np.ndarray, slots: np.ndarray) -> None:
         """Point the entries of ``(n, 3)`` existing voxels at new ``(n,)`` slots."""
-        if not len(coords):
+        if len(coords):
+            self.reassign_keys(self.layout.keys(coords), slots)
+
+    def reassign_keys(self, keys: np.ndarray, slots: np.ndarray) -> None:
+        """:meth:`reassign` for ``(n,)`` keys of this layout."""
+        if not len(keys):
             return
-        pos = self.find(self.layout.keys(coords))
+        pos = self.find(keys)
         if (pos < 0).any():
             raise RuntimeError("KeyTable.reassign: voxel not in the table (index out of sync)")
         self.slots[pos] = slots
@@ -395,11 +400,8 @@ class VoxelIndex:
                  keys: Optional[np.ndarray] = None) -> None:
         """Point existing voxels at new ``slots``: in ``known`` found by their ``keys``, in the
         others by the coordinates ``coords_fn()`` returns."""
-        if known is not None and len(slots):
-            pos = known.find(keys)
-            if (pos < 0).any():
-                raise RuntimeError("VoxelIndex.reassign: voxel not in the table (index out of sync)")
-            known.slots[pos] = slots
+        if known is not None:
+            known.reassign_keys(keys, slots)
         others = self._others(known)
         if others and len(slots):
             coords = coords_fn()

@@ -126,8 +126,9 @@ class SubvoxelDensifier(Densifier):
         keys = pack_keys(self._voxelise(reference.points, None)[0])
         order = np.argsort(keys, kind="stable")
         table.keys, table.slots = keys[order], order.astype(np.int64)
-        lo = np.searchsorted(table.keys, pack_keys(cells), side="left")
-        hi = np.searchsorted(table.keys, pack_keys(cells), side="right")
+        wanted = pack_keys(cells)
+        lo = np.searchsorted(table.keys, wanted, side="left")
+        hi = np.searchsorted(table.keys, wanted, side="right")
         counts = hi - lo
         return table.slots[expand_ranges(lo, counts)], counts
 

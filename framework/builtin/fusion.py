@@ -39,11 +39,12 @@ def max_scores_per_point(
     starts = np.flatnonzero(np.r_[True, sorted_index[1:] != sorted_index[:-1]])
     size = np.diff(np.r_[starts, len(index)])
     # most points lie in one set: copy their rows, reduce only the points covered several times
-    fused = take_rows(np.asarray(scores, np.float32), order[starts])
+    scores = np.ascontiguousarray(scores, np.float32)
+    fused = take_rows(scores, order[starts])
     multi = np.flatnonzero(size > 1)
     if len(multi):
         rows = expand_ranges(starts[multi], size[multi])
-        fused[multi] = np.maximum.reduceat(take_rows(np.asarray(scores, np.float32), order[rows]),
+        fused[multi] = np.maximum.reduceat(take_rows(scores, order[rows]),
                                            np.r_[0, np.cumsum(size[multi])[:-1]], axis=0)
     return sorted_index[starts], fused
 

@@ -231,24 +231,29 @@ class _Job:
         """Pass 1, the query's own cell only: a query whose whole 27-cell neighbourhood holds one voter
         label L ("uniform") and that has enough sure votes (d^2 <= r2_in) in its cell is labelled L with
         confidence min(sum, 1) = 1, whatever the other candidates add; the others go to :meth:`vote`."""
-        p, v, out = self.prop, self.voters, self.out
         uniform = block.label_min == block.label_max  # (s,)
         if not uniform.any():
             return
-        cand = block.cand
-        d2 = block_sq_dists(block, self.q_t, np.take(v.xyz_t, cand, axis=1))
+        d2 = block_sq_dists(block, self.q_t, np.take(self.voters.xyz_t, block.cand, axis=1))
+        resolved = self.resolve_uniform(block, d2, uniform)
+        self.done[block.rows[resolved]] = True
+
+    def resolve_uniform(self, block: CellBlock, d2: np.ndarray, uniform: np.ndarray) -> np.ndarray:
+        """The uniform-label shortcut on a block: ``(k, s)`` bool, the rows of ``uniform`` ``(s,)``
+        sub-groups with at least ``sure_votes`` sure votes (d^2 <= r2_in) among the block's candidates
+        (``d2`` ``(k, Cn)``). They get the sub-group's label (-1 when dynamic) and confidence 1."""
+        p, out = self.prop, self.out
         seg = np.r_[0, np.cumsum(block.counts)[:-1]]
-        sure = np.add.reduceat(d2 <= np.take(v.r2_in, cand)[None, :], seg, axis=1, dtype=np.int32)
-        rj, rs = np.nonzero(uniform[None, :] & (sure >= p.sure_votes))
-        if not len(rj):
-            return
-        lab_r = block.label_max[rs]
-        hit = block.rows[rj, rs]
-        self.done[hit] = True
-        ok_r = ~p.context.label_set.is_dynamic[lab_r]
-        sel = self.rows_f[hit[ok_r]]
-        out.labels[sel] = lab_r[ok_r]
-        out.confidences[sel] = 1.0
+        sure = np.add.reduceat(d2 <= np.take(self.voters.r2_in, block.cand)[None, :], seg, axis=1, dtype=np.int32)
+        resolved = uniform[None, :] & (sure >= p.sure_votes)
+        rj, rs = np.nonzero(resolved)
+        if len(rj):
+            lab_r = block.label_max[rs]
+            ok_r = ~p.context.label_set.is_dynamic[lab_r]
+            sel = self.rows_f[block.rows[rj[ok_r], rs[ok_r]]]
+            out.labels[sel] = lab_r[ok_r]
+            out.confidences[sel] = 1.0
+        return resolved
 
     def vote(self, block: CellBlock) -> None:
         """The full vote over a block's 27-cell candidates."""
@@ -270,20 +275,10 @@ class _Job:
             # sub-groups whose possible voters all carry one label L ("uniform": the plan's label range over
             # the same 27 cells) and rows with enough sure votes need no weights: the label is L and the
             # clipped summed weight is 1
-            lmax = block.label_max
-            uniform = block.label_min == lmax  # (s,)
+            uniform = block.label_min == block.label_max  # (s,)
             if uniform.any():
-                seg = np.r_[0, np.cumsum(block.counts)[:-1]]
-                sure = np.add.reduceat(d2 <= np.take(v.r2_in, cand)[None, :], seg, axis=1, dtype=np.int32)
-                resolved = uniform[None, :] & (sure >= p.sure_votes)  # (k, s)
-                if resolved.any():
-                    rj, rs = np.nonzero(resolved)
-                    lab_r = lmax[rs]
-                    ok_r = ~dynamic[lab_r]
-                    sel = self.rows_f[block.rows[rj[ok_r], rs[ok_r]]]
-                    out.labels[sel] = lab_r[ok_r]
-                    out.confidences[sel] = 1.0
-                else:
+                resolved = self.resolve_uniform(block, d2, uniform)
+                if not resolved.any():
                     resolved = None
         sums = np.zeros((k, s, C), np.float64)
         csum = np.zeros((k, s, C), np.float64) if p.confidence == "mean" else None
