@@ -473,7 +473,29 @@ def _init_weight(weight: Tensor, fan_in: int) -> None:
     nn.init.uniform_(weight, -bound, bound)
 
 
-class SparseConv3d(nn.Module):
+class _SparseConvBase(nn.Module):
+    """Weight ``(K, C_in, C_out)``, optional bias, and the gather-GEMM-scatter with a kernel map."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int, bias: bool,
+                 fan_in: int) -> None:
+        super().__init__()
+        self.in_channels, self.out_channels = in_channels, out_channels
+        self.kernel_size, self.stride = kernel_size, stride
+        self.weight = nn.Parameter(torch.empty(kernel_size ** 3, in_channels, out_channels))
+        self.bias = nn.Parameter(torch.zeros(out_channels)) if bias else None
+        _init_weight(self.weight, fan_in)
+
+    def _convolve(self, x: SparseTensor, kmap, key: Tensor) -> SparseTensor:
+        out = sparse_conv(x.feats, self.weight, kmap)
+        if self.bias is not None:
+            out = out + self.bias
+        return SparseTensor(out, key, x.context)
+
+    def extra_repr(self) -> str:
+        return f"{self.in_channels}, {self.out_channels}, kernel_size={self.kernel_size}, stride={self.stride}"
+
+
+class SparseConv3d(_SparseConvBase):
     """Sparse 3D convolution.
 
     ``stride == 1`` with an odd kernel is submanifold (outputs on the input voxels);
@@ -486,33 +508,23 @@ class SparseConv3d(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 1,
                  dilation: int = 1, padding: Optional[int] = None, bias: bool = False) -> None:
-        super().__init__()
         if stride == 1 and kernel_size % 2 == 0:
             raise ConfigError(f"a stride-1 sparse conv needs an odd kernel size, got {kernel_size}")
         if stride > 1 and dilation != 1:
             raise ConfigError("dilation is only supported for submanifold (stride 1) convolutions")
-        self.in_channels, self.out_channels = in_channels, out_channels
-        self.kernel_size, self.stride, self.dilation = kernel_size, stride, dilation
+        super().__init__(in_channels, out_channels, kernel_size, stride, bias, in_channels * kernel_size ** 3)
+        self.dilation = dilation
         self.padding = (0 if kernel_size == stride else (kernel_size - 1) // 2) if padding is None else padding
-        self.weight = nn.Parameter(torch.empty(kernel_size ** 3, in_channels, out_channels))
-        self.bias = nn.Parameter(torch.zeros(out_channels)) if bias else None
-        _init_weight(self.weight, in_channels * kernel_size ** 3)
 
     def forward(self, x: SparseTensor) -> SparseTensor:
         if self.stride == 1:
             kmap, key = x.context.submanifold_map(x.coord_key, self.kernel_size, self.dilation), x.coord_key
         else:
             kmap, key = x.context.downsample_map(x.coord_key, self.kernel_size, self.stride, self.padding)
-        out = sparse_conv(x.feats, self.weight, kmap)
-        if self.bias is not None:
-            out = out + self.bias
-        return SparseTensor(out, key, x.context)
-
-    def extra_repr(self) -> str:
-        return f"{self.in_channels}, {self.out_channels}, kernel_size={self.kernel_size}, stride={self.stride}"
+        return self._convolve(x, kmap, key)
 
 
-class SparseConvTranspose3d(nn.Module):
+class SparseConvTranspose3d(_SparseConvBase):
     """Transposed strided conv: back onto the fine coordinates the strided conv came from.
 
     Weight ``(K, C_in, C_out)``: ``out[i] = sum over pairs (i -> o, k) of the strided map of in[o] @ W[k]``
@@ -521,23 +533,13 @@ class SparseConvTranspose3d(nn.Module):
     """
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 2, stride: int = 2, bias: bool = False) -> None:
-        super().__init__()
-        self.in_channels, self.out_channels = in_channels, out_channels
-        self.kernel_size, self.stride = kernel_size, stride
-        self.weight = nn.Parameter(torch.empty(kernel_size ** 3, in_channels, out_channels))
-        self.bias = nn.Parameter(torch.zeros(out_channels)) if bias else None
-        _init_weight(self.weight, in_channels * max(kernel_size // stride, 1) ** 3)
+        super().__init__(in_channels, out_channels, kernel_size, stride, bias,
+                         in_channels * max(kernel_size // stride, 1) ** 3)
 
     def forward(self, x: SparseTensor, target: Optional[SparseTensor] = None) -> SparseTensor:
         kmap, key = x.context.upsample_map(x.coord_key, None if target is None else target.coord_key,
                                            self.kernel_size, self.stride)
-        out = sparse_conv(x.feats, self.weight, kmap)
-        if self.bias is not None:
-            out = out + self.bias
-        return SparseTensor(out, key, x.context)
-
-    def extra_repr(self) -> str:
-        return f"{self.in_channels}, {self.out_channels}, kernel_size={self.kernel_size}, stride={self.stride}"
+        return self._convolve(x, kmap, key)
 
 
 class SparseBatchNorm(nn.BatchNorm1d):
