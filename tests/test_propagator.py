@@ -25,6 +25,14 @@ def make(**kw) -> RadiusVotePropagator:
     return p
 
 
+def one_point_per_voxel(rng, n: int, grid: float):
+    """A random cloud in [-1.5, 1.5]^3 with one point per grid voxel, as the accumulator keeps: (points, coords)."""
+    pts = rng.uniform(-1.5, 1.5, (n, 3)).astype(np.float32)
+    coords = voxel_coords(pts, grid)
+    _, first = np.unique(coords, axis=0, return_index=True)
+    return pts[first], coords[first]
+
+
 def ref_cloud(points, labels, conf) -> ReferenceCloud:
     n = len(points)
     return ReferenceCloud(
@@ -97,10 +105,7 @@ def test_unknown_reference_labels_do_not_vote_and_bad_inputs():
 def test_radius_search_equals_brute_force(k):
     rng = np.random.default_rng(3)
     grid = 0.05
-    ref = rng.uniform(-1.5, 1.5, (4000, 3)).astype(np.float32)
-    coords = voxel_coords(ref, grid)
-    _, first = np.unique(coords, axis=0, return_index=True)
-    ref, coords = ref[first], coords[first]
+    ref, coords = one_point_per_voxel(rng, 4000, grid)
     queries = rng.uniform(-1.7, 1.7, (600, 3)).astype(np.float32)
     table = KeyTable(CellLayout(k))
     table.build(coords, np.arange(len(ref)))
@@ -215,10 +220,7 @@ def test_radius_blocks_label_range_and_column_subset():
 
     rng = np.random.default_rng(7)
     grid = 0.05
-    ref = rng.uniform(-1.5, 1.5, (5000, 3)).astype(np.float32)
-    coords = voxel_coords(ref, grid)
-    _, first = np.unique(coords, axis=0, return_index=True)
-    ref, coords = ref[first], coords[first]
+    ref, coords = one_point_per_voxel(rng, 5000, grid)
     table = KeyTable(CellLayout((5, 5, 5)))
     table.build(coords, np.arange(len(ref)))
     labels = rng.integers(-1, 3, len(table))  # in table order, -1 ignored
