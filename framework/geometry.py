@@ -196,11 +196,17 @@ class KeyTable:
         order = np.argsort(keys, kind="stable")
         self.keys, self.slots = keys[order], np.asarray(slots, np.int64)[order]
 
-    def find(self, keys: np.ndarray) -> np.ndarray:
-        """``(n,)`` int64 position of each key in the table, -1 when absent."""
+    def locate(self, keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """``(pos (n,) int64, hit (n,) bool)``: each key's ``searchsorted`` position (where a new key
+        would be inserted) and whether the table holds it there."""
         pos = np.searchsorted(self.keys, keys)
         pos_c = np.minimum(pos, max(len(self.keys) - 1, 0))
         hit = (pos < len(self.keys)) & (self.keys[pos_c] == keys) if len(self.keys) else np.zeros(len(keys), bool)
+        return pos, hit
+
+    def find(self, keys: np.ndarray) -> np.ndarray:
+        """``(n,)`` int64 position of each key in the table, -1 when absent."""
+        pos, hit = self.locate(keys)
         return np.where(hit, pos, -1)
 
     def insert(self, coords: np.ndarray, slots: np.ndarray) -> None:

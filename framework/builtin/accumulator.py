@@ -189,9 +189,7 @@ class VoxelWindowAccumulator(Accumulator):
             cf = np.nan_to_num(confidences[rows], nan=0.0, posinf=1.0, neginf=0.0).clip(0.0, 1.0)
             cf[lab < 0] = 0.0
             lab[lab < 0] = -1
-            pos = np.searchsorted(tab.keys, keys)
-            pos_c = np.minimum(pos, max(len(tab) - 1, 0))
-            old = (pos < len(tab)) & (tab.keys[pos_c] == keys) if len(tab) else np.zeros(len(keys), bool)
+            pos, old = tab.locate(keys)  # positions double as the merge positions of the new voxels
             new = ~old
             slots = np.empty(len(keys), np.int64)
             slots[old] = tab.slots[pos[old]]
