@@ -68,6 +68,15 @@ def take_rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
     return row_view(a)[index].view(a.dtype).reshape(-1, a.shape[1])
 
 
+def run_starts(sorted_values: np.ndarray) -> np.ndarray:
+    """``(u,)`` int64 first position of each run of equal values in a sorted ``(n,)`` array."""
+    head = np.empty(len(sorted_values), bool)
+    if len(sorted_values):
+        head[0] = True
+        np.not_equal(sorted_values[1:], sorted_values[:-1], out=head[1:])
+    return np.flatnonzero(head)
+
+
 def first_of_each(keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """``(unique sorted keys (u,), index (u,) of each key's first occurrence)`` of ``(n,)`` int64 keys.
 
@@ -75,11 +84,8 @@ def first_of_each(keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """
     order = np.argsort(keys, kind="stable")
     sk = keys[order]
-    head = np.empty(len(sk), bool)
-    if len(sk):
-        head[0] = True
-        np.not_equal(sk[1:], sk[:-1], out=head[1:])
-    return sk[head], order[head]
+    first = run_starts(sk)
+    return sk[first], order[first]
 
 
 def pack_keys(coords: np.ndarray) -> np.ndarray:
@@ -323,11 +329,7 @@ class CellDirectory:
     @staticmethod
     def of(table: "KeyTable") -> "CellDirectory":
         cid = table.keys >> sum(table.layout.sub_bits)
-        head = np.empty(len(cid), bool)
-        if len(cid):
-            head[0] = True
-            np.not_equal(cid[1:], cid[:-1], out=head[1:])
-        first = np.flatnonzero(head)
+        first = run_starts(cid)
         return CellDirectory(cid[first], np.r_[first, len(cid)].astype(np.int64))
 
     def label_range(self, labels: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -507,7 +509,7 @@ class CellPlan:
         if not len(order):
             z = np.zeros(0, np.int64)
             return self._groups(z, order, z, z)
-        first = np.flatnonzero(np.r_[True, gid[1:] != gid[:-1]])
+        first = run_starts(gid)
         return self._groups(gid[first], order, first, np.diff(np.r_[first, len(order)]))
 
     def with_labels(self, table: KeyTable, labels: np.ndarray) -> "CellPlan":
@@ -565,7 +567,7 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
     qkeys = layout.pack(qcells, np.zeros_like(qcells))
     order = np.argsort(qkeys, kind="stable")
     sk = qkeys[order]
-    starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]]) if n else np.zeros(0, np.int64)
+    starts = run_starts(sk)
     gcount = np.diff(np.r_[starts, n])
     gcells = qcells[order[starts]]
     g = len(starts)
