@@ -512,11 +512,15 @@ class CellPlan:
         first = run_starts(gid)
         return self._groups(gid[first], order, first, np.diff(np.r_[first, len(order)]))
 
-    def with_labels(self, table: KeyTable, labels: np.ndarray) -> "CellPlan":
+    def with_labels(self, table: KeyTable, labels: np.ndarray,
+                    cell_range: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> "CellPlan":
         """This plan plus each group's label range over its 27 cells (``labels`` ``(M,)`` int64 in
         table order; negative labels ignored; no valid label: ``min > max``). Labels are reduced
-        per cell first, so each group reads at most 27 cell values, not its candidates."""
-        cell_min, cell_max = table.directory().label_range(np.asarray(labels, np.int64))
+        per cell first, so each group reads at most 27 cell values, not its candidates
+        (``cell_range``: that per-cell reduction, :meth:`CellDirectory.label_range`, if at hand)."""
+        if cell_range is None:
+            cell_range = table.directory().label_range(np.asarray(labels, np.int64))
+        cell_min, cell_max = cell_range
         big = np.iinfo(np.int64).max
         nonempty = self.col_ncell > 0
         c0 = np.where(nonempty, self.col_cell, 0)
@@ -532,6 +536,13 @@ class CellPlan:
         return CellPlan(self.order, self.starts, self.gcount, self.col_lo, self.col_cnt, self.col_cell,
                         self.col_ncell, self.cell_key, g_min, g_max)
 
+    def cells_of(self, groups: np.ndarray, num_cells: int) -> np.ndarray:
+        """Sorted directory indices ``(c,)`` int64 of the occupied cells in the 27-cell
+        neighbourhoods of ``groups`` ``(G,)`` (``num_cells``: the directory's size)."""
+        mask = np.zeros(num_cells + 1, bool)
+        mask[expand_ranges(self.col_cell[groups].ravel(), self.col_ncell[groups].ravel())] = True
+        return np.flatnonzero(mask[:num_cells])
+
     def own_cells(self, table: KeyTable) -> "CellPlan":
         """The same groups with each group's candidates cut down to its own cell (an inexact search:
         for the propagator's first pass, whose decisions hold whatever the other cells add).
@@ -546,6 +557,112 @@ class CellPlan:
             cnt[:, 4] = np.where(hit, directory.starts[i + 1] - directory.starts[i], 0)
         return CellPlan(self.order, self.starts, self.gcount, lo, cnt, self.col_cell, self.col_ncell, self.cell_key,
                         self.label_min, self.label_max)
+
+
+@dataclass
+class LabelBoxes:
+    """Bounding boxes of each label's points in each cell of a :class:`CellDirectory`.
+
+    Entries are grouped by cell in directory order: the entries of cell ``u`` are
+    ``entry_start[u] .. entry_start[u + 1]`` (none for a cell without a labelled point,
+    one for a single-label cell, one per label for a mixed cell). The entries of a
+    directory range of cells (a column of :class:`CellPlan`) are therefore one range too.
+
+    Attributes:
+        entry_start: ``(U + 1,)`` int64.
+        label: ``(E,)`` int64 the entry's label.
+        lo, hi: ``(3, E)`` float32 the box of the cell's points with that label.
+    """
+
+    entry_start: np.ndarray
+    label: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @staticmethod
+    def of(directory: "CellDirectory", xyz_t: np.ndarray, labels: np.ndarray,
+           cell_range: Optional[Tuple[np.ndarray, np.ndarray]] = None,
+           cells: Optional[np.ndarray] = None) -> "LabelBoxes":
+        """Boxes from table-ordered ``xyz_t`` ``(3, M)`` float32 and ``labels`` ``(M,)`` int64
+        (negative: not counted). ``cell_range``: :meth:`CellDirectory.label_range` of ``labels``,
+        when already computed. ``cells``: ``(c,)`` sorted directory indices, the only cells that get
+        entries (the others get none); default all."""
+        cmin, cmax = cell_range if cell_range is not None else directory.label_range(labels)
+        u = len(directory.cell_keys)
+        if cells is None:
+            cells = np.arange(u)
+        first, count = directory.starts[:-1][cells], np.diff(directory.starts)[cells]
+        has = cmax[cells] >= 0
+        single = cells[has & (cmin[cells] == cmax[cells])]
+        mixed = cells[has & (cmin[cells] != cmax[cells])]
+        per_cell = np.zeros(u, np.int64)
+        per_cell[single] = 1
+        # every labelled row of the chosen cells, in table order; a run of one label per cell is an entry
+        # once mixed cells are sorted by label (they are rare: ~2 % of the cells of a drive)
+        pos = expand_ranges(first[has], count[has])
+        lab = np.take(labels, pos)
+        cell_of = np.repeat(cells[has], count[has])
+        keep = lab >= 0
+        if not keep.all():
+            pos, lab, cell_of = pos[keep], lab[keep], cell_of[keep]
+        width = int(lab.max()) + 1 if len(lab) else 1
+        ekey = cell_of * width + lab
+        if len(mixed):
+            in_mixed = np.zeros(u, bool)
+            in_mixed[mixed] = True
+            m = np.flatnonzero(in_mixed[cell_of])
+            o = m[np.argsort(ekey[m], kind="stable")]  # reorder inside the mixed cells only
+            ekey[m], pos[m] = ekey[o], pos[o]
+        runs = run_starts(ekey)
+        e_cell = ekey[runs] // width
+        if len(mixed):
+            per_cell += np.bincount(e_cell[in_mixed[e_cell]], minlength=u)
+        entry_start = np.r_[0, np.cumsum(per_cell)].astype(np.int64)
+        pts = np.take(xyz_t, pos, axis=1)
+        lo = np.minimum.reduceat(pts, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
+        hi = np.maximum.reduceat(pts, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
+        return LabelBoxes(entry_start, ekey[runs] % width, lo, hi)
+
+    def reachable_range(self, plan: "CellPlan", groups: np.ndarray, queries_t: np.ndarray,
+                        r2: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Labels whose boxes come within ``sqrt(r2)`` of the queries of some plan groups.
+
+        Args:
+            plan: the queries' :class:`CellPlan` on the same table.
+            groups: ``(G,)`` int64 group indices of ``plan``.
+            queries_t: ``(3, N)`` float32 query coordinates.
+            r2: squared reach (metres^2).
+
+        Returns ``rows`` ``(n,)`` int64 the groups' queries, and per query the smallest and largest
+        label ``(n,)`` int64 of the entries whose box is within reach (none: ``min = int64 max``,
+        ``max = -1``). A point of label ``L`` within reach of a query has its box within reach, so
+        ``min == max`` proves that every such point carries that one label.
+        """
+        big = np.iinfo(np.int64).max
+        gcount = plan.gcount[groups]
+        rows = plan.order[expand_ranges(plan.starts[groups], gcount)]
+        es = self.entry_start[plan.col_cell[groups]]
+        ee = self.entry_start[plan.col_cell[groups] + plan.col_ncell[groups]]
+        n_q = ee.sum(axis=1) - es.sum(axis=1)  # (G,) entries of each group's 27 cells
+        per_row = np.repeat(n_q, gcount)
+        ent = expand_ranges(np.repeat(es, gcount, axis=0).ravel(), np.repeat(ee - es, gcount, axis=0).ravel())
+        owner = np.repeat(rows, per_row)
+        d2 = None
+        for ax in range(3):
+            q = np.take(queries_t[ax], owner)
+            gap = np.maximum(np.take(self.lo[ax], ent) - q, q - np.take(self.hi[ax], ent))
+            np.maximum(gap, 0, out=gap)
+            d2 = gap * gap if d2 is None else d2 + gap * gap
+        reach = d2 <= np.float32(r2)
+        lab = np.take(self.label, ent)
+        lmin = np.full(len(rows), big, np.int64)
+        lmax = np.full(len(rows), -1, np.int64)
+        has = per_row > 0
+        if has.any():
+            seg = np.r_[0, np.cumsum(per_row)[:-1]][has]
+            lmin[has] = np.minimum.reduceat(np.where(reach, lab, big), seg)
+            lmax[has] = np.maximum.reduceat(np.where(reach, lab, -1), seg)
+        return rows, lmin, lmax
 
 
 def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) -> CellPlan:

@@ -239,3 +239,55 @@ def test_radius_blocks_label_range_and_column_subset():
             assert set(block.cand[block.owner() == s].tolist()) == set(own.tolist())
             seen += 1
     assert seen > 100
+
+
+def test_label_boxes_bound_every_labelled_point_and_reach_is_tight():
+    # boxes: one per (cell, label) with exactly that label's points' extent; reach: every label with a
+    # point within the radius is in [min, max], so min == max proves a single label (the propagator's
+    # shortcut relies on it)
+    from labelprop.geometry import LabelBoxes, cell_plan
+
+    rng = np.random.default_rng(11)
+    grid, radius = 0.05, 0.25
+    ref, coords = one_point_per_voxel(rng, 6000, grid)
+    table = KeyTable(CellLayout((5, 5, 5)))
+    table.build(coords, np.arange(len(ref)))
+    xyz_t = ref[table.slots].T.copy()
+    # labels by half-space (so many cells are single-label), a mixed band, and unlabelled points
+    labels = np.where(xyz_t[0] < 0, 0, 2) + (np.abs(xyz_t[0]) < 0.3) * rng.integers(0, 2, len(table))
+    labels[rng.random(len(table)) < 0.1] = -1
+    directory = table.directory()
+    boxes = LabelBoxes.of(directory, xyz_t, labels)
+    cell_of = np.repeat(np.arange(len(directory.cell_keys)), np.diff(directory.starts))
+    for u in rng.choice(len(directory.cell_keys), 300, replace=False):
+        rows = np.flatnonzero((cell_of == u) & (labels >= 0))
+        e = slice(boxes.entry_start[u], boxes.entry_start[u + 1])
+        assert boxes.label[e].tolist() == sorted(set(labels[rows].tolist()))
+        for lab, lo, hi in zip(boxes.label[e], boxes.lo[:, e].T, boxes.hi[:, e].T):
+            pts = xyz_t[:, rows[labels[rows] == lab]]
+            np.testing.assert_array_equal(lo, pts.min(axis=1))
+            np.testing.assert_array_equal(hi, pts.max(axis=1))
+    # a subset of cells: the others get no entries
+    some = np.arange(0, len(directory.cell_keys), 3)
+    part = LabelBoxes.of(directory, xyz_t, labels, cells=some)
+    n_ent = np.diff(part.entry_start)
+    assert (n_ent[np.setdiff1d(np.arange(len(n_ent)), some)] == 0).all()
+    np.testing.assert_array_equal(n_ent[some], np.diff(boxes.entry_start)[some])
+
+    queries = rng.uniform(-1.6, 1.6, (1500, 3)).astype(np.float32)
+    plan = cell_plan(table, grid, queries, radius)
+    rows, lmin, lmax = boxes.reachable_range(plan, np.arange(len(plan.starts)), queries.T.copy(), radius ** 2)
+    assert sorted(rows.tolist()) == list(range(len(queries)))
+    d2 = ((queries[rows, None, :].astype(np.float64) - xyz_t.T[None].astype(np.float64)) ** 2).sum(-1)
+    near = (d2 <= radius ** 2 - 1e-6) & (labels[None, :] >= 0)
+    single = 0
+    for j in range(len(rows)):
+        present = set(labels[near[j]].tolist())
+        if present:
+            assert lmin[j] <= min(present) and max(present) <= lmax[j]
+        single += lmin[j] == lmax[j]
+        if lmin[j] == lmax[j]:
+            assert present <= {int(lmax[j])}
+        if lmax[j] < 0:
+            assert not present
+    assert 0.2 < single / len(rows) < 1  # the test proves one label for many queries, not for all

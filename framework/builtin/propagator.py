@@ -17,10 +17,13 @@ the accumulator's incremental voxel index when the reference carries one.
 Implementation (numpy, exact; see docs/performance.md): the reference is read in
 key-table order; each point gets a prefilter radius ``d^2 < d_p^2 ln(c_i / min_weight)``
 (widened by a rounding margin; the exact float32 test ``w > min_weight`` decides).
-With ``confidence="sum"`` a first pass resolves, from the query's own cell
-only, the queries whose whole 27-cell neighbourhood holds one voter label ``L``
-and that have ``ceil(1 / min_weight)`` votes that pass for sure: their result is
-``L`` with confidence ``min(sum, 1) = 1``, exactly what the full vote gives. The
+With ``confidence="sum"`` each query first gets the range of voter labels that
+may reach it: its group's 27-cell label range, or, where that holds several
+labels, the per-cell, per-label boxes within the radius (:class:`LabelBoxes`).
+A first pass then resolves, from the query's own cell only, the queries with a
+single label ``L`` in reach and ``ceil(1 / min_weight)`` votes that pass for
+sure: their result is ``L`` with confidence ``min(sum, 1) = 1``, exactly what the
+full vote gives (no voter in reach: unlabelled, as the vote leaves it). The
 other queries go through the full 27-cell blocks and a per-row ``bincount`` vote.
 """
 
@@ -29,12 +32,13 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellBlock, CellLayout, CellPlan, KeyTable, VoxelIndex, block_sq_dists, cell_plan, radius_blocks, take_rows,
+    CellBlock, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan, radius_blocks, take_rows,
     voxel_coords,
 )
 from labelprop.registry import register
@@ -174,11 +178,40 @@ class RadiusVotePropagator(Propagator):
         table, grid = self._table(reference)
         voters = self._sorted_reference(table, reference, C)
         queries = points[rows_f]
+        q_t = queries.T.copy()
         plan = cell_plan(table, grid, queries, self.radius)
+        q_min = q_max = None
         if self.confidence == "sum":
-            plan = plan.with_labels(table, voters.voter_labels)
-        _Job(self, table, grid, queries, queries.T.copy(), rows_f, voters, out, np.zeros(len(rows_f), bool)).run(plan)
+            cell_range = table.directory().label_range(voters.voter_labels)
+            plan = plan.with_labels(table, voters.voter_labels, cell_range)
+            q_min, q_max = self._reachable_labels(table, plan, voters, q_t, cell_range)
+        _Job(self, table, grid, queries, q_t, rows_f, voters, out, np.zeros(len(rows_f), bool), q_min, q_max).run(plan)
         return out
+
+    def _reachable_labels(self, table: KeyTable, plan: CellPlan, voters: "_Voters", q_t: np.ndarray,
+                          cell_range) -> tuple:
+        """Per query ``(n,)`` int64 the smallest and largest label of the voters that may reach it.
+
+        A group whose 27 cells hold one voter label gives it to all its queries; in the other groups
+        each query tests the per-cell, per-label boxes of its 27 cells (:class:`LabelBoxes`) against
+        the search radius, a few dozen boxes instead of hundreds of candidates. On the simulated
+        ``hdl64`` drive this proves a single label for 93 % of the queries, against 81 % for the
+        27-cell test alone. No voter in reach: ``max < 0``."""
+        gcount = plan.gcount
+        q_min = np.empty(len(plan.order), np.int64)
+        q_max = np.empty(len(plan.order), np.int64)
+        q_min[plan.order] = np.repeat(plan.label_min, gcount)
+        q_max[plan.order] = np.repeat(plan.label_max, gcount)
+        mixed = np.flatnonzero((plan.label_max >= 0) & (plan.label_min != plan.label_max))
+        if len(mixed):
+            directory = table.directory()
+            boxes = LabelBoxes.of(directory, voters.xyz_t, voters.voter_labels, cell_range,
+                                  cells=plan.cells_of(mixed, len(directory.cell_keys)))
+            # the reach of any vote (the prefilter radii are capped at radius^2), with a float32 margin
+            reach = self.radius * self.radius * (1 + 1e-4) + 1e-6
+            rows, lmin, lmax = boxes.reachable_range(plan, mixed, q_t, reach)
+            q_min[rows], q_max[rows] = lmin, lmax
+        return q_min, q_max
 
 
 @dataclass
@@ -214,43 +247,43 @@ class _Job:
     rows_f: np.ndarray  # (n,) int64 their rows in the scan
     voters: _Voters
     out: Propagation
-    done: np.ndarray  # (n,) bool, resolved by the shortcut
+    done: np.ndarray  # (n,) bool, resolved by a shortcut
+    q_min: Optional[np.ndarray] = None  # (n,) int64 label range of the voters in reach (confidence="sum")
+    q_max: Optional[np.ndarray] = None
 
     def run(self, plan: CellPlan) -> None:
         p = self.prop
-        if p.confidence == "sum":
+        if self.q_max is not None:
+            self.done |= self.q_max < 0  # no voter in reach: stays unlabelled, as the full vote leaves it
             # the own cell holds under half of the own column's candidates and decides 99 % as many queries
-            for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs,
-                                       plan=plan.own_cells(self.table)):
+            first = plan.subset((self.q_min == self.q_max) & ~self.done).own_cells(self.table)
+            for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, plan=first):
                 self.sure_pass(block)
             plan = plan.subset(~self.done)  # the same queries' indices: rows stay valid for rows_f and q_t
         for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, plan=plan):
             self.vote(block)
 
     def sure_pass(self, block: CellBlock) -> None:
-        """Pass 1, the query's own cell only: a query whose whole 27-cell neighbourhood holds one voter
-        label L ("uniform") and that has enough sure votes (d^2 <= r2_in) in its cell is labelled L with
+        """Pass 1, the query's own cell only, for queries whose voters in reach all carry one label L
+        ("uniform"): one with enough sure votes (d^2 <= r2_in) in its cell is labelled L with
         confidence min(sum, 1) = 1, whatever the other candidates add; the others go to :meth:`vote`."""
-        uniform = block.label_min == block.label_max  # (s,)
-        if not uniform.any():
-            return
         d2 = block_sq_dists(block, self.q_t, np.take(self.voters.xyz_t, block.cand, axis=1))
-        resolved = self.resolve_uniform(block, d2, uniform)
+        resolved = self.resolve_uniform(block, d2, np.ones(block.rows.shape, bool))
         self.done[block.rows[resolved]] = True
 
     def resolve_uniform(self, block: CellBlock, d2: np.ndarray, uniform: np.ndarray) -> np.ndarray:
-        """The uniform-label shortcut on a block: ``(k, s)`` bool, the rows of ``uniform`` ``(s,)``
-        sub-groups with at least ``sure_votes`` sure votes (d^2 <= r2_in) among the block's candidates
-        (``d2`` ``(k, Cn)``). They get the sub-group's label (-1 when dynamic) and confidence 1."""
+        """The uniform-label shortcut on a block: ``(k, s)`` bool, the rows of the block set in
+        ``uniform`` ``(k, s)`` with at least ``sure_votes`` sure votes (d^2 <= r2_in) among the block's
+        candidates (``d2`` ``(k, Cn)``). They get their label (-1 when dynamic) and confidence 1."""
         p, out = self.prop, self.out
         seg = np.r_[0, np.cumsum(block.counts)[:-1]]
         sure = np.add.reduceat(d2 <= np.take(self.voters.r2_in, block.cand)[None, :], seg, axis=1, dtype=np.int32)
-        resolved = uniform[None, :] & (sure >= p.sure_votes)
-        rj, rs = np.nonzero(resolved)
-        if len(rj):
-            lab_r = block.label_max[rs]
+        resolved = uniform & (sure >= p.sure_votes)
+        rows = block.rows[resolved]
+        if len(rows):
+            lab_r = self.q_max[rows]
             ok_r = ~p.context.label_set.is_dynamic[lab_r]
-            sel = self.rows_f[block.rows[rj[ok_r], rs[ok_r]]]
+            sel = self.rows_f[rows[ok_r]]
             out.labels[sel] = lab_r[ok_r]
             out.confidences[sel] = 1.0
         return resolved
@@ -271,11 +304,10 @@ class _Job:
         k, s = block.rows.shape
         nc = k * s
         resolved = None
-        if p.confidence == "sum" and block.label_min is not None:
-            # sub-groups whose possible voters all carry one label L ("uniform": the plan's label range over
-            # the same 27 cells) and rows with enough sure votes need no weights: the label is L and the
-            # clipped summed weight is 1
-            uniform = block.label_min == block.label_max  # (s,)
+        if self.q_max is not None:
+            # rows whose voters in reach all carry one label L and that have enough sure votes among all
+            # their candidates need no weights: the label is L and the clipped summed weight is 1
+            uniform = self.q_min[block.rows] == self.q_max[block.rows]  # (k, s)
             if uniform.any():
                 resolved = self.resolve_uniform(block, d2, uniform)
                 if not resolved.any():
