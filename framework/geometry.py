@@ -19,7 +19,7 @@ Grid coordinates must satisfy ``|ix| < 2**19`` (about 26 km at 5 cm).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Dict, Iterator, Optional, Sequence, Tuple
 
 import numpy as np
@@ -49,6 +49,16 @@ def voxel_coords(points: np.ndarray, size) -> np.ndarray:
             "origin; re-centre the poses or use a coarser grid"
         )
     return coords
+
+
+def floor_divide_rows(coords: np.ndarray, k: Sequence[int]) -> np.ndarray:
+    """``(N, 3)`` int64 ``floor(coords / k)`` for a ``(3,)`` integer ``k``, one axis at a time: numpy
+    divides by a scalar several times faster than by a broadcast row."""
+    coords = np.asarray(coords, np.int64).reshape(-1, 3)
+    out = np.empty_like(coords)
+    for ax in range(3):
+        np.floor_divide(coords[:, ax], int(k[ax]), out=out[:, ax])
+    return out
 
 
 def row_view(a: np.ndarray) -> np.ndarray:
@@ -125,7 +135,7 @@ class CellLayout:
 
     def cells(self, coords: np.ndarray) -> np.ndarray:
         """``(N, 3)`` grid coords -> ``(N, 3)`` int64 cell coords."""
-        return np.floor_divide(coords, np.asarray(self.k, dtype=np.int64))
+        return floor_divide_rows(coords, self.k)
 
     def pack(self, cells: np.ndarray, sub: np.ndarray) -> np.ndarray:
         """Pack ``(N, 3)`` cell coords and ``(N, 3)`` in-cell positions into ``(N,)`` int64 keys."""
@@ -141,10 +151,28 @@ class CellLayout:
         return key
 
     def keys(self, coords: np.ndarray) -> np.ndarray:
-        """``(N, 3)`` grid voxel coords -> ``(N,)`` unique-per-voxel keys, sorted by cell."""
-        coords = np.asarray(coords, dtype=np.int64)
-        cells = self.cells(coords)
-        return self.pack(cells, coords - cells * np.asarray(self.k, dtype=np.int64))
+        """``(N, 3)`` grid voxel coords -> ``(N,)`` unique-per-voxel keys, sorted by cell.
+
+        The same keys as ``pack(cells(coords), in-cell position)``, one axis at a time with a
+        scalar divisor (numpy divides by a scalar several times faster than by a ``(3,)`` row)."""
+        coords = np.asarray(coords, dtype=np.int64).reshape(-1, 3)
+        key = None
+        subs = []
+        for ax in range(3):
+            v, k = coords[:, ax], self.k[ax]
+            cell = v // k if k > 1 else v.copy()
+            subs.append(v - cell * k if k > 1 else None)
+            cell += 1 << (self.cell_bits[ax] - 1)
+            if key is None:
+                key = cell
+            else:
+                key <<= self.cell_bits[ax]
+                key |= cell
+        for ax, sub in enumerate(subs):
+            key <<= self.sub_bits[ax]
+            if sub is not None:
+                key |= sub
+        return key
 
     def cell_range(self, cells: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Smallest and largest key of the voxels of each cell ``(N, 3)`` -> two ``(N,)`` int64."""
@@ -471,7 +499,9 @@ class CellPlan:
     """Queries grouped by table cell, with the 9 key ranges of each group's 27 cells.
 
     Attributes:
-        order: ``(N,)`` int64 query indices sorted by cell.
+        order: ``(N,)`` int64 query indices sorted by voxel key (hence by cell).
+        query_keys: ``(N,)`` int64 the queries' voxel keys in the table's layout, in ``order``
+            (sorted: searching them in the table reads it in one sweep).
         starts: ``(g,)`` int64 first position in ``order`` of each group.
         gcount: ``(g,)`` int64 queries per group.
         col_lo: ``(g, 9)`` int64 first table position of each column
@@ -485,6 +515,7 @@ class CellPlan:
     """
 
     order: np.ndarray
+    query_keys: np.ndarray
     starts: np.ndarray
     gcount: np.ndarray
     col_lo: np.ndarray
@@ -495,22 +526,18 @@ class CellPlan:
     label_min: Optional[np.ndarray] = None
     label_max: Optional[np.ndarray] = None
 
-    def _groups(self, groups: np.ndarray, order: np.ndarray, starts: np.ndarray, gcount: np.ndarray) -> "CellPlan":
-        lab = self.label_min is not None
-        return CellPlan(order, starts, gcount, self.col_lo[groups], self.col_cnt[groups], self.col_cell[groups],
-                        self.col_ncell[groups], self.cell_key[groups], self.label_min[groups] if lab else None,
-                        self.label_max[groups] if lab else None)
-
     def subset(self, active: np.ndarray) -> "CellPlan":
         """The plan of the queries with ``active`` ``(N,)`` bool set (no new searches)."""
         gid = np.repeat(np.arange(len(self.starts)), self.gcount)
         keep = active[self.order]
         order, gid = self.order[keep], gid[keep]
-        if not len(order):
-            z = np.zeros(0, np.int64)
-            return self._groups(z, order, z, z)
         first = run_starts(gid)
-        return self._groups(gid[first], order, first, np.diff(np.r_[first, len(order)]))
+        groups = gid[first]
+        lab = self.label_min is not None
+        return CellPlan(order, self.query_keys[keep], first, np.diff(np.r_[first, len(order)]).astype(np.int64),
+                        self.col_lo[groups], self.col_cnt[groups], self.col_cell[groups], self.col_ncell[groups],
+                        self.cell_key[groups], self.label_min[groups] if lab else None,
+                        self.label_max[groups] if lab else None)
 
     def with_labels(self, table: KeyTable, labels: np.ndarray,
                     cell_range: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> "CellPlan":
@@ -533,8 +560,7 @@ class CellPlan:
             col_max = col_min = np.zeros_like(c0)
         g_max = np.where(nonempty, col_max, -1).max(axis=1, initial=-1)
         g_min = np.where(nonempty, col_min, big).min(axis=1, initial=big)
-        return CellPlan(self.order, self.starts, self.gcount, self.col_lo, self.col_cnt, self.col_cell,
-                        self.col_ncell, self.cell_key, g_min, g_max)
+        return replace(self, label_min=g_min, label_max=g_max)
 
     def cells_of(self, groups: np.ndarray, num_cells: int) -> np.ndarray:
         """Sorted directory indices ``(c,)`` int64 of the occupied cells in the 27-cell
@@ -542,21 +568,6 @@ class CellPlan:
         mask = np.zeros(num_cells + 1, bool)
         mask[expand_ranges(self.col_cell[groups].ravel(), self.col_ncell[groups].ravel())] = True
         return np.flatnonzero(mask[:num_cells])
-
-    def own_cells(self, table: KeyTable) -> "CellPlan":
-        """The same groups with each group's candidates cut down to its own cell (an inexact search:
-        for the propagator's first pass, whose decisions hold whatever the other cells add).
-        Label ranges, when present, stay those of the full 27-cell neighbourhood."""
-        directory = table.directory()
-        lo = np.zeros_like(self.col_lo)
-        cnt = np.zeros_like(self.col_cnt)
-        if len(directory.cell_keys) and len(self.cell_key):
-            i = np.minimum(np.searchsorted(directory.cell_keys, self.cell_key), len(directory.cell_keys) - 1)
-            hit = directory.cell_keys[i] == self.cell_key
-            lo[:, 4] = np.where(hit, directory.starts[i], 0)
-            cnt[:, 4] = np.where(hit, directory.starts[i + 1] - directory.starts[i], 0)
-        return CellPlan(self.order, self.starts, self.gcount, lo, cnt, self.col_cell, self.col_ncell, self.cell_key,
-                        self.label_min, self.label_max)
 
 
 @dataclass
@@ -637,32 +648,66 @@ class LabelBoxes:
         label ``(n,)`` int64 of the entries whose box is within reach (none: ``min = int64 max``,
         ``max = -1``). A point of label ``L`` within reach of a query has its box within reach, so
         ``min == max`` proves that every such point carries that one label.
+
+        Two steps: the boxes within reach of a group's query box (which holds for every query
+        of the group that can reach them), then only those boxes for each query of a group
+        whose reachable boxes carry several labels.
         """
-        big = np.iinfo(np.int64).max
+        r2 = np.float32(r2)
         gcount = plan.gcount[groups]
         rows = plan.order[expand_ranges(plan.starts[groups], gcount)]
+        q = [np.take(queries_t[ax], rows) for ax in range(3)]
+        gfirst = np.r_[0, np.cumsum(gcount)[:-1]]
         es = self.entry_start[plan.col_cell[groups]]
         ee = self.entry_start[plan.col_cell[groups] + plan.col_ncell[groups]]
-        n_q = ee.sum(axis=1) - es.sum(axis=1)  # (G,) entries of each group's 27 cells
-        per_row = np.repeat(n_q, gcount)
-        ent = expand_ranges(np.repeat(es, gcount, axis=0).ravel(), np.repeat(ee - es, gcount, axis=0).ravel())
-        owner = np.repeat(rows, per_row)
-        d2 = None
-        for ax in range(3):
-            q = np.take(queries_t[ax], owner)
-            gap = np.maximum(np.take(self.lo[ax], ent) - q, q - np.take(self.hi[ax], ent))
-            np.maximum(gap, 0, out=gap)
-            d2 = gap * gap if d2 is None else d2 + gap * gap
-        reach = d2 <= np.float32(r2)
-        lab = np.take(self.label, ent)
-        lmin = np.full(len(rows), big, np.int64)
-        lmax = np.full(len(rows), -1, np.int64)
-        has = per_row > 0
-        if has.any():
-            seg = np.r_[0, np.cumsum(per_row)[:-1]][has]
-            lmin[has] = np.minimum.reduceat(np.where(reach, lab, big), seg)
-            lmax[has] = np.maximum.reduceat(np.where(reach, lab, -1), seg)
+        ent = expand_ranges(es.ravel(), (ee - es).ravel())  # group by group
+        per_group = ee.sum(axis=1) - es.sum(axis=1)
+        owner = np.repeat(np.arange(len(groups)), per_group)
+        box = [(np.minimum.reduceat(q[ax], gfirst)[owner], np.maximum.reduceat(q[ax], gfirst)[owner])
+               if len(rows) else (np.zeros(0, np.float32),) * 2 for ax in range(3)]
+        reach = self._within(ent, box, r2)
+        ent, owner = ent[reach], owner[reach]
+        g_min, g_max = self._label_range(ent, np.bincount(owner, minlength=len(groups)))
+        lmin, lmax = np.repeat(g_min, gcount), np.repeat(g_max, gcount)
+        # queries of groups with several labels in reach: each query against its group's boxes in reach
+        several = np.flatnonzero(g_min < g_max)
+        if len(several):
+            n_ent = np.bincount(owner, minlength=len(groups))
+            e_first = np.r_[0, np.cumsum(n_ent)[:-1]]
+            sel = expand_ranges(gfirst[several], gcount[several])  # positions in `rows`
+            per_q = np.repeat(n_ent[several], gcount[several])
+            ent_q = np.take(ent, expand_ranges(np.repeat(e_first[several], gcount[several]), per_q))
+            at = np.repeat(sel, per_q)
+            pts = [(np.take(q[ax], at),) * 2 for ax in range(3)]
+            reach_q = self._within(ent_q, pts, r2)
+            lmin[sel], lmax[sel] = self._label_range(ent_q[reach_q], np.bincount(
+                np.repeat(np.arange(len(sel)), per_q)[reach_q], minlength=len(sel)))
         return rows, lmin, lmax
+
+    def _within(self, ent: np.ndarray, box, r2: np.float32) -> np.ndarray:
+        """``(p,)`` bool: entry box ``ent[i]`` within ``sqrt(r2)`` of box ``i`` (``box``: per axis
+        ``(lo, hi)`` ``(p,)`` float32; a point is a box with ``lo == hi``)."""
+        d2 = None
+        for ax, (lo, hi) in enumerate(box):
+            gap = np.maximum(np.take(self.lo[ax], ent) - hi, lo - np.take(self.hi[ax], ent))
+            np.maximum(gap, 0, out=gap)
+            gap *= gap
+            d2 = gap if d2 is None else d2 + gap
+        return d2 <= r2 if d2 is not None else np.zeros(0, bool)
+
+    def _label_range(self, ent: np.ndarray, counts: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Smallest and largest label ``(s,)`` int64 of consecutive runs of ``counts`` ``(s,)`` entries
+        (empty run: ``int64 max`` and -1)."""
+        big = np.iinfo(np.int64).max
+        lmin = np.full(len(counts), big, np.int64)
+        lmax = np.full(len(counts), -1, np.int64)
+        has = counts > 0
+        if has.any():
+            lab = np.take(self.label, ent)
+            seg = np.r_[0, np.cumsum(counts)[:-1]][has]
+            lmin[has] = np.minimum.reduceat(lab, seg)
+            lmax[has] = np.maximum.reduceat(lab, seg)
+        return lmin, lmax
 
 
 def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) -> CellPlan:
@@ -680,20 +725,19 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
         raise ValueError(f"radius {radius} exceeds the table's cell {tuple(cell_m)}")
     q = np.asarray(queries, np.float32).reshape(-1, 3)
     n = len(q)
-    qcells = layout.cells(voxel_coords(q, grid))
-    qkeys = layout.pack(qcells, np.zeros_like(qcells))
+    qkeys = layout.keys(voxel_coords(q, grid))  # voxel keys, which sort by cell first
     order = np.argsort(qkeys, kind="stable")
     sk = qkeys[order]
-    starts = run_starts(sk)
+    base = sk >> sum(layout.sub_bits)  # cell keys
+    starts = run_starts(base)
+    base = base[starts]
     gcount = np.diff(np.r_[starts, n])
-    gcells = qcells[order[starts]]
     g = len(starts)
     directory = table.directory()
     col_cell = np.empty((g, 9), np.int64)
     col_hi = np.empty((g, 9), np.int64)
     # cell keys are bit fields (cx, cy, cz): a neighbour cell's key is the group's key plus a constant
     # (the biased cell coordinates stay inside their fields, see COORD_LIMIT)
-    base = layout.pack(gcells, np.zeros_like(gcells)) >> sum(layout.sub_bits)
     shift_x, shift_y = layout.cell_bits[2] + layout.cell_bits[1], layout.cell_bits[2]
 
     keys = directory.cell_keys
@@ -711,7 +755,7 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
         col_cell[:, c] = first
         col_hi[:, c] = first + n
     col_lo = directory.starts[col_cell]
-    return CellPlan(order, starts, gcount, col_lo, directory.starts[col_hi] - col_lo, col_cell, col_hi - col_cell,
+    return CellPlan(order, sk, starts, gcount, col_lo, directory.starts[col_hi] - col_lo, col_cell, col_hi - col_cell,
                     base)
 
 

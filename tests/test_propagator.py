@@ -241,7 +241,7 @@ def test_radius_blocks_label_range_and_column_subset():
     assert seen > 100
 
 
-def test_label_boxes_bound_every_labelled_point_and_reach_is_tight():
+def test_label_boxes_bound_every_labelled_point_and_reach_proves_single_labels():
     # boxes: one per (cell, label) with exactly that label's points' extent; reach: every label with a
     # point within the radius is in [min, max], so min == max proves a single label (the propagator's
     # shortcut relies on it)
@@ -291,3 +291,22 @@ def test_label_boxes_bound_every_labelled_point_and_reach_is_tight():
         if lmax[j] < 0:
             assert not present
     assert 0.2 < single / len(rows) < 1  # the test proves one label for many queries, not for all
+
+
+@pytest.mark.parametrize("k", [(5, 5, 5), (1, 1, 1), (4, 2, 1), (40, 40, 40), (3, 1, 7)])
+def test_cell_layout_keys_pack_cell_and_position(k):
+    # keys are unique per voxel, sort by cell first, and lie in their cell's key range (what every
+    # table lookup and the propagator's adjacent-key pass assume)
+    layout = CellLayout(k)
+    rng = np.random.default_rng(3)
+    coords = np.unique(rng.integers(-(2 ** 18), 2 ** 18, (4000, 3)), axis=0)
+    coords = np.vstack([coords, coords[:50] + 1, -coords[:50]])
+    keys = layout.keys(coords)
+    cells = layout.cells(coords)
+    np.testing.assert_array_equal(keys, layout.pack(cells, coords - cells * np.asarray(k)))
+    assert len(np.unique(keys)) == len(np.unique(coords, axis=0))
+    lo, hi = layout.cell_range(cells)
+    assert ((lo <= keys) & (keys <= hi)).all()
+    order = np.argsort(keys)
+    cell_keys = layout.pack(cells, np.zeros_like(cells))[order]
+    assert (np.diff(cell_keys) >= 0).all()

@@ -23,7 +23,7 @@ import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellLayout, KeyTable, VoxelIndex, expand_ranges, pack_keys, row_view, take_rows, voxel_coords,
+    CellLayout, KeyTable, VoxelIndex, expand_ranges, floor_divide_rows, pack_keys, row_view, take_rows, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Densifier
@@ -92,9 +92,9 @@ class SubvoxelDensifier(Densifier):
         if isinstance(index, VoxelIndex):
             k = np.asarray(index.cells_for(self.size), np.int64)
             g = voxel_coords(points, index.grid)
-            cells = np.floor_divide(g, k)
+            cells = floor_divide_rows(g, k)
             # which third of the voxel, on the grid
-            return cells, np.clip(((g - cells * k) * 3) // k, 0, 2) if with_sub else None
+            return cells, np.clip(floor_divide_rows((g - cells * k) * 3, k), 0, 2) if with_sub else None
         t = np.asarray(points, np.float64) / self.size
         cells = np.floor(t).astype(np.int64)
         return cells, np.clip(np.floor((t - cells) * 3).astype(np.int64), 0, 2) if with_sub else None
@@ -118,7 +118,7 @@ class SubvoxelDensifier(Densifier):
                 if not table.aligned(k):  # the cells overhang the voxel: keep the voxel's own points
                     owner = np.repeat(np.arange(len(cells)), counts)
                     g = voxel_coords(reference.points[rows], index.grid)
-                    inside = (np.floor_divide(g, k) == cells[owner]).all(axis=1)
+                    inside = (floor_divide_rows(g, k) == cells[owner]).all(axis=1)
                     rows, counts = rows[inside], np.bincount(owner[inside], minlength=len(cells)).astype(np.int64)
                 return rows, counts
         # no incremental index: a one-off table (sort of the whole reference)

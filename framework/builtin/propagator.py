@@ -48,6 +48,8 @@ from labelprop.types import Propagation, ReferenceCloud
 log = logging.getLogger(__name__)
 
 KERNELS = ("exp", "pow2")
+ADJACENT = (-2, -1, 0, 1)
+"""Table positions, relative to a query's voxel key, that the first pass reads (see ``_Job.sure_pass``)."""
 CONFIDENCES = ("sum", "mean")
 
 
@@ -255,37 +257,59 @@ class _Job:
         p = self.prop
         if self.q_max is not None:
             self.done |= self.q_max < 0  # no voter in reach: stays unlabelled, as the full vote leaves it
-            # the own cell holds under half of the own column's candidates and decides 99 % as many queries
-            first = plan.subset((self.q_min == self.q_max) & ~self.done).own_cells(self.table)
-            for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, plan=first):
-                self.sure_pass(block)
+            self.sure_pass(plan)
             plan = plan.subset(~self.done)  # the same queries' indices: rows stay valid for rows_f and q_t
         for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, plan=plan):
             self.vote(block)
 
-    def sure_pass(self, block: CellBlock) -> None:
-        """Pass 1, the query's own cell only, for queries whose voters in reach all carry one label L
-        ("uniform"): one with enough sure votes (d^2 <= r2_in) in its cell is labelled L with
-        confidence min(sum, 1) = 1, whatever the other candidates add; the others go to :meth:`vote`."""
-        d2 = block_sq_dists(block, self.q_t, np.take(self.voters.xyz_t, block.cand, axis=1))
-        resolved = self.resolve_uniform(block, d2, np.ones(block.rows.shape, bool))
-        self.done[block.rows[resolved]] = True
+    def sure_pass(self, plan: CellPlan) -> None:
+        """Pass 1, for the queries whose voters in reach all carry one label L ("uniform"): one with
+        ``sure_votes`` sure votes (d^2 <= r2_in) is labelled L with confidence min(sum, 1) = 1, whatever
+        the other voters add. The candidates are the table entries next to the query's voxel key
+        (``ADJACENT``): in key order these are its own voxel and the voxels above, below or beside it
+        in its cell, a few cm away. 99 % of the uniform queries of a drive are decided by these 4
+        candidates (against 21 for the query's whole cell); the others go to :meth:`vote`."""
+        keys = self.table.keys
+        sel = (self.q_min == self.q_max)[plan.order] & ~self.done[plan.order]
+        rows = plan.order[sel]
+        if not len(rows) or not len(keys):
+            return
+        pos = np.searchsorted(keys, plan.query_keys[sel])  # sorted needles: one sweep of the table
+        xyz_t, r2_in = self.voters.xyz_t, self.voters.r2_in
+        q = [np.take(self.q_t[ax], rows) for ax in range(3)]
+        sure = np.zeros(len(rows), np.int32)
+        m = len(keys)
+        for off in ADJACENT:
+            at = pos + off
+            inside = (at >= 0) & (at < m)
+            np.clip(at, 0, m - 1, out=at)
+            d2 = None
+            for ax in range(3):  # the same float32 operations as block_sq_dists
+                diff = np.take(xyz_t[ax], at) - q[ax]
+                diff *= diff
+                d2 = diff if d2 is None else d2 + diff
+            sure += inside & (d2 <= np.take(r2_in, at))
+        resolved = rows[sure >= self.prop.sure_votes]
+        self.settle_uniform(resolved)
+        self.done[resolved] = True
+
+    def settle_uniform(self, rows: np.ndarray) -> None:
+        """Label uniform queries ``rows`` ``(r,)`` int64 with their single label in reach (-1 when dynamic),
+        confidence 1."""
+        lab = self.q_max[rows]
+        ok = ~self.prop.context.label_set.is_dynamic[lab]
+        sel = self.rows_f[rows[ok]]
+        self.out.labels[sel] = lab[ok]
+        self.out.confidences[sel] = 1.0
 
     def resolve_uniform(self, block: CellBlock, d2: np.ndarray, uniform: np.ndarray) -> np.ndarray:
         """The uniform-label shortcut on a block: ``(k, s)`` bool, the rows of the block set in
         ``uniform`` ``(k, s)`` with at least ``sure_votes`` sure votes (d^2 <= r2_in) among the block's
-        candidates (``d2`` ``(k, Cn)``). They get their label (-1 when dynamic) and confidence 1."""
-        p, out = self.prop, self.out
+        candidates (``d2`` ``(k, Cn)``), settled by :meth:`settle_uniform`."""
         seg = np.r_[0, np.cumsum(block.counts)[:-1]]
         sure = np.add.reduceat(d2 <= np.take(self.voters.r2_in, block.cand)[None, :], seg, axis=1, dtype=np.int32)
-        resolved = uniform & (sure >= p.sure_votes)
-        rows = block.rows[resolved]
-        if len(rows):
-            lab_r = self.q_max[rows]
-            ok_r = ~p.context.label_set.is_dynamic[lab_r]
-            sel = self.rows_f[rows[ok_r]]
-            out.labels[sel] = lab_r[ok_r]
-            out.confidences[sel] = 1.0
+        resolved = uniform & (sure >= self.prop.sure_votes)
+        self.settle_uniform(block.rows[resolved])
         return resolved
 
     def vote(self, block: CellBlock) -> None:
