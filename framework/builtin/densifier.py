@@ -23,7 +23,7 @@ import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellLayout, KeyTable, VoxelIndex, expand_ranges, floor_divide_rows, pack_keys, row_view, take_rows, voxel_coords,
+    CellLayout, KeyTable, VoxelIndex, expand_ranges, floor_divide_rows, pack_keys, take_rows, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Densifier
@@ -169,32 +169,28 @@ class SubvoxelDensifier(Densifier):
         n_cur = np.bincount(cur_set, minlength=b)
         n_ref = np.bincount(ref_set, minlength=b)
         lengths = n_cur + n_ref
-        offsets = np.r_[0, np.cumsum(lengths)[:-1]]
-        # place each stream contiguously inside its set: current first, then reference
-        cur_start = np.r_[0, np.cumsum(n_cur)[:-1]]
-        ref_start = np.r_[0, np.cumsum(n_ref)[:-1]]
-        cur_pos = offsets[cur_set] + (np.arange(len(cur_rows)) - cur_start[cur_set])
-        ref_pos = offsets[ref_set] + n_cur[ref_set] + (np.arange(len(ref_rows)) - ref_start[ref_set])
-        total = int(lengths.sum())
+        # both streams are grouped by set (ascending): each output array is the sets' slices of the two
+        # streams in turn, [current of set 0, reference of set 0, current of set 1, ...], copied as blocks
+        cur_b, ref_b = np.r_[0, np.cumsum(n_cur)].tolist(), np.r_[0, np.cumsum(n_ref)].tolist()
 
-        out_pts = np.empty((total, 3), np.float32)
-        out_rows = row_view(out_pts)  # whole-row moves (see geometry.row_view)
-        out_rows[cur_pos] = row_view(points)[cur_rows]
-        out_rows[ref_pos] = row_view(np.ascontiguousarray(reference.points, np.float32))[ref_rows]
-        scan_index = np.full(total, -1, np.int64)
-        scan_index[cur_pos] = cur_rows
-        reference_index = np.full(total, -1, np.int64)
-        reference_index[ref_pos] = ref_rows
-        is_current = scan_index >= 0
-        labels = np.empty(total, np.int64)
-        labels[cur_pos] = scan.labels[cur_rows] if scan.labels is not None else -1
-        labels[ref_pos] = reference.labels[ref_rows]
+        def interleave(cur: np.ndarray, ref: np.ndarray) -> np.ndarray:
+            pieces = []
+            for i in range(b):
+                pieces += [cur[cur_b[i]:cur_b[i + 1]], ref[ref_b[i]:ref_b[i + 1]]]
+            return np.concatenate(pieces) if pieces else cur[:0]
+
+        n_c, n_r = len(cur_rows), len(ref_rows)
+        out_pts = interleave(take_rows(points, cur_rows),
+                             take_rows(np.ascontiguousarray(reference.points, np.float32), ref_rows))
+        scan_index = interleave(cur_rows, np.full(n_r, -1, np.int64))
+        reference_index = interleave(np.full(n_c, -1, np.int64), ref_rows)
+        is_current = interleave(np.ones(n_c, bool), np.zeros(n_r, bool))
+        cur_labels = scan.labels[cur_rows].astype(np.int64) if scan.labels is not None else np.full(n_c, -1, np.int64)
+        labels = interleave(cur_labels, reference.labels[ref_rows].astype(np.int64))
         intensity = None
-        if scan.intensity is not None and (reference.intensity is not None or not len(ref_rows)):
-            intensity = np.empty(total, np.float32)
-            intensity[cur_pos] = scan.intensity[cur_rows]
-            if len(ref_rows):
-                intensity[ref_pos] = reference.intensity[ref_rows]
+        if scan.intensity is not None and (reference.intensity is not None or not n_r):
+            ref_int = reference.intensity[ref_rows] if n_r else np.zeros(0, np.float32)
+            intensity = interleave(scan.intensity[cur_rows].astype(np.float32), ref_int.astype(np.float32))
         keep = lengths > 0
         if not keep.all():  # cannot happen (a cluster holds its own points), kept for safety
             log.debug("densifier: %d empty sets dropped", (~keep).sum())
