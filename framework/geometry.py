@@ -87,17 +87,6 @@ def run_starts(sorted_values: np.ndarray) -> np.ndarray:
     return np.flatnonzero(head)
 
 
-def first_of_each(keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """``(unique sorted keys (u,), index (u,) of each key's first occurrence)`` of ``(n,)`` int64 keys.
-
-    ``np.unique(keys, return_index=True)``, about twice as fast (one stable argsort).
-    """
-    order = np.argsort(keys, kind="stable")
-    sk = keys[order]
-    first = run_starts(sk)
-    return sk[first], order[first]
-
-
 def pack_keys(coords: np.ndarray) -> np.ndarray:
     """``(N, 3)`` int64 voxel coordinates -> ``(N,)`` int64 keys (lexicographic x, y, z order)."""
     c = np.asarray(coords, dtype=np.int64) + PACK_BIAS
@@ -201,6 +190,7 @@ class KeyTable:
         self._keys = np.zeros(0, np.int64)
         self.slots = np.zeros(0, np.int64)
         self._directory: Optional["CellDirectory"] = None
+        self._lookup: Optional["PointLookup"] = None
 
     @property
     def keys(self) -> np.ndarray:
@@ -209,7 +199,28 @@ class KeyTable:
     @keys.setter
     def keys(self, value: np.ndarray) -> None:
         self._keys = value
-        self._directory = None  # any change of the keys invalidates the cell directory
+        self._directory = None  # any change of the keys invalidates the cell directory and lookups
+        self._lookup = None
+
+    def lookup(self, points: np.ndarray, grid: float) -> "PointLookup":
+        """The voxels of ``points`` ``(N, 3)`` float32 (grid ``grid``) in this table, see :class:`PointLookup`.
+
+        The stages of one frame ask for the same scan (the propagator for its queries, the
+        accumulator before inserting it): the last result is kept and returned again for the
+        same array object while the table's keys are unchanged, so the keys are computed,
+        sorted and searched once per frame. The array must not be modified in between.
+        """
+        memo = self._lookup
+        if memo is not None and memo.points is points and memo.grid == grid:
+            return memo
+        pts = np.asarray(points, np.float32).reshape(-1, 3)
+        rows = np.flatnonzero(np.isfinite(pts).all(axis=1))
+        keys = self.layout.keys(voxel_coords(take_rows(pts, rows), grid))
+        order = np.argsort(keys, kind="stable")  # stable: a voxel's rows stay ascending
+        keys, rows = keys[order], rows[order]
+        pos, hit = self.locate(keys)
+        self._lookup = PointLookup(points, float(grid), rows, keys, pos, hit)
+        return self._lookup
 
     def directory(self) -> "CellDirectory":
         """The occupied cells of the table (computed once per change of the keys)."""
@@ -340,6 +351,28 @@ class KeyTable:
 
 
 @dataclass
+class PointLookup:
+    """A point array's voxels in a :class:`KeyTable` (see :meth:`KeyTable.lookup`).
+
+    Attributes:
+        points: the array looked up (kept to recognise it).
+        grid: the grid voxel size of the keys.
+        rows: ``(n,)`` int64 the rows of its finite points, sorted by voxel key (ascending rows
+            within a voxel).
+        keys: ``(n,)`` int64 their voxel keys in the table's layout (sorted).
+        pos: ``(n,)`` int64 ``searchsorted(table.keys, keys)``.
+        hit: ``(n,)`` bool whether the table holds the key at ``pos``.
+    """
+
+    points: np.ndarray
+    grid: float
+    rows: np.ndarray
+    keys: np.ndarray
+    pos: np.ndarray
+    hit: np.ndarray
+
+
+@dataclass
 class CellDirectory:
     """The occupied cells of a :class:`KeyTable`, in key order.
 
@@ -412,14 +445,18 @@ class VoxelIndex:
     def _others(self, known: Optional[KeyTable]):
         return [t for t in self.tables.values() if t is not known]
 
-    def insert(self, coords: np.ndarray, slots: np.ndarray, known: Optional[KeyTable] = None,
+    def insert(self, coords_fn, slots: np.ndarray, known: Optional[KeyTable] = None,
                keys: Optional[np.ndarray] = None, pos: Optional[np.ndarray] = None) -> None:
         """Add new voxels to every table. The owner may pass, for its table ``known``, the
-        voxels' sorted ``keys`` (``slots`` in the same order) and their ``searchsorted`` ``pos``."""
+        voxels' sorted ``keys`` (``slots`` in the same order) and their ``searchsorted`` ``pos``;
+        the other tables get the voxels' coordinates from ``coords_fn()`` (called only if any)."""
         if known is not None:
             known.insert_sorted(keys, slots, pos)
-        for tab in self._others(known):
-            tab.insert(coords, slots)
+        others = self._others(known)
+        if others and len(slots):
+            coords = coords_fn()
+            for tab in others:
+                tab.insert(coords, slots)
 
     def remove(self, coords_fn, known: Optional[KeyTable] = None, pos: Optional[np.ndarray] = None) -> None:
         """Delete voxels from every table: from ``known`` by table positions ``pos``, from the
@@ -500,8 +537,6 @@ class CellPlan:
 
     Attributes:
         order: ``(N,)`` int64 query indices sorted by voxel key (hence by cell).
-        query_keys: ``(N,)`` int64 the queries' voxel keys in the table's layout, in ``order``
-            (sorted: searching them in the table reads it in one sweep).
         starts: ``(g,)`` int64 first position in ``order`` of each group.
         gcount: ``(g,)`` int64 queries per group.
         col_lo: ``(g, 9)`` int64 first table position of each column
@@ -515,7 +550,6 @@ class CellPlan:
     """
 
     order: np.ndarray
-    query_keys: np.ndarray
     starts: np.ndarray
     gcount: np.ndarray
     col_lo: np.ndarray
@@ -534,7 +568,7 @@ class CellPlan:
         first = run_starts(gid)
         groups = gid[first]
         lab = self.label_min is not None
-        return CellPlan(order, self.query_keys[keep], first, np.diff(np.r_[first, len(order)]).astype(np.int64),
+        return CellPlan(order, first, np.diff(np.r_[first, len(order)]).astype(np.int64),
                         self.col_lo[groups], self.col_cnt[groups], self.col_cell[groups], self.col_ncell[groups],
                         self.cell_key[groups], self.label_min[groups] if lab else None,
                         self.label_max[groups] if lab else None)
@@ -710,7 +744,8 @@ class LabelBoxes:
         return lmin, lmax
 
 
-def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) -> CellPlan:
+def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float,
+              sorted_keys: Optional[np.ndarray] = None) -> CellPlan:
     """Group ``queries`` ``(N, 3)`` by the table's cells and find each group's 9 column ranges.
 
     The table's cells must be at least ``radius`` wide on each axis, so that a
@@ -718,6 +753,7 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
     cells are 9 contiguous key ranges (one per ``(dx, dy)`` column, ``dz`` in
     -1..1), looked up with 9 ``searchsorted`` calls of sorted needles in the
     table's :class:`CellDirectory` (each column ends within 3 entries of its start).
+    ``sorted_keys``: the queries' voxel keys when the queries are already in key order.
     """
     layout = table.layout
     cell_m = np.asarray(layout.k, np.float64) * grid
@@ -725,9 +761,12 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
         raise ValueError(f"radius {radius} exceeds the table's cell {tuple(cell_m)}")
     q = np.asarray(queries, np.float32).reshape(-1, 3)
     n = len(q)
-    qkeys = layout.keys(voxel_coords(q, grid))  # voxel keys, which sort by cell first
-    order = np.argsort(qkeys, kind="stable")
-    sk = qkeys[order]
+    if sorted_keys is not None:  # the queries come sorted, with their keys (a PointLookup's)
+        order, sk = np.arange(n, dtype=np.int64), np.asarray(sorted_keys, np.int64)
+    else:
+        qkeys = layout.keys(voxel_coords(q, grid))  # voxel keys, which sort by cell first
+        order = np.argsort(qkeys, kind="stable")
+        sk = qkeys[order]
     base = sk >> sum(layout.sub_bits)  # cell keys
     starts = run_starts(base)
     base = base[starts]
@@ -755,7 +794,7 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float) 
         col_cell[:, c] = first
         col_hi[:, c] = first + n
     col_lo = directory.starts[col_cell]
-    return CellPlan(order, sk, starts, gcount, col_lo, directory.starts[col_hi] - col_lo, col_cell, col_hi - col_cell,
+    return CellPlan(order, starts, gcount, col_lo, directory.starts[col_hi] - col_lo, col_cell, col_hi - col_cell,
                     base)
 
 

@@ -310,3 +310,33 @@ def test_cell_layout_keys_pack_cell_and_position(k):
     order = np.argsort(keys)
     cell_keys = layout.pack(cells, np.zeros_like(cells))[order]
     assert (np.diff(cell_keys) >= 0).all()
+
+
+def test_key_table_lookup_is_exact_and_shared_until_the_table_changes():
+    # the propagator and the accumulator of one frame share one lookup of the scan; it must equal a direct
+    # computation, skip non-finite points, and never be reused once the table's keys changed
+    rng = np.random.default_rng(5)
+    grid = 0.05
+    ref, coords = one_point_per_voxel(rng, 3000, grid)
+    table = KeyTable(CellLayout((5, 5, 5)))
+    table.build(coords, np.arange(len(ref)))
+    scan = np.vstack([ref[:500] + 0.001, rng.uniform(-1.5, 1.5, (500, 3))]).astype(np.float32)
+    scan[7] = np.nan
+    scan[8, 2] = np.inf
+    look = table.lookup(scan, grid)
+    finite = np.flatnonzero(np.isfinite(scan).all(axis=1))
+    keys = table.layout.keys(voxel_coords(scan[finite], grid))
+    order = np.argsort(keys, kind="stable")
+    np.testing.assert_array_equal(look.rows, finite[order])
+    np.testing.assert_array_equal(look.keys, keys[order])
+    pos, hit = table.locate(keys[order])
+    np.testing.assert_array_equal(look.pos, pos)
+    np.testing.assert_array_equal(look.hit, hit)
+    assert 7 not in look.rows and 8 not in look.rows and look.hit.sum() >= 400
+    assert table.lookup(scan, grid) is look  # same array, same table: shared
+    table.insert_sorted(np.array([table.keys[0] - 1]), np.array([len(ref)]))
+    again = table.lookup(scan, grid)
+    assert again is not look  # the keys changed: positions are recomputed
+    np.testing.assert_array_equal(again.pos, np.searchsorted(table.keys, again.keys))
+    assert (again.pos != look.pos).mean() > 0.9
+    assert table.lookup(scan.copy(), grid) is not again  # another array: computed again

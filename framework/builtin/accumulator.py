@@ -27,7 +27,7 @@ from typing import Deque, Optional, Tuple
 import numpy as np
 
 from labelprop.errors import ConfigError, DataError
-from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, first_of_each, row_view, take_rows, voxel_coords
+from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, row_view, run_starts, take_rows, voxel_coords
 from labelprop.registry import register
 from labelprop.stages import Accumulator
 from labelprop.types import ReferenceCloud
@@ -147,6 +147,7 @@ class VoxelWindowAccumulator(Accumulator):
     ) -> None:
         """Insert one scan. ``points`` ``(N, 3)`` world frame, ``labels`` ``(N,)`` int64,
         ``confidences`` ``(N,)`` in [0, 1], ``pose`` ``(4, 4)`` world <- lidar."""
+        given = points  # the caller's array: the table may have looked it up already (KeyTable.lookup)
         points = np.asarray(points, np.float32).reshape(-1, 3)
         n = len(points)
         labels = np.asarray(labels, np.int64).reshape(-1)
@@ -179,18 +180,22 @@ class VoxelWindowAccumulator(Accumulator):
                 self._evict(self._entries.pop())
                 anchor = last.anchor
 
-        rows = np.flatnonzero(keep)
-        if len(rows):
+        if keep.any():
             tab = self._primary
-            coords = voxel_coords(take_rows(points, rows), self.grid_size)
-            keys, first = first_of_each(tab.layout.keys(coords))  # sorted, one per voxel (the scan's first point)
-            rows, coords = rows[first], take_rows(coords, first)
+            # the finite points in voxel-key order with their table positions (computed by the propagator
+            # for this frame when the table has not changed since); the first row of each voxel wins
+            lookup = tab.lookup(given, self.grid_size)
+            in_range = keep[lookup.rows]
+            keys = lookup.keys[in_range]
+            first = run_starts(keys)
+            keys = keys[first]
+            rows = lookup.rows[in_range][first]
+            pos, old = lookup.pos[in_range][first], lookup.hit[in_range][first]
             lab = labels[rows]
             cf = np.nan_to_num(confidences[rows], nan=0.0, posinf=1.0, neginf=0.0).clip(0.0, 1.0)
             cf[lab < 0] = 0.0
             lab[lab < 0] = -1
-            pos, old = tab.locate(keys)  # positions double as the merge positions of the new voxels
-            new = ~old
+            new = ~old  # positions double as the merge positions of the new voxels
             slots = np.empty(len(keys), np.int64)
             slots[old] = tab.slots[pos[old]]
             n_new = int(new.sum())
@@ -204,7 +209,8 @@ class VoxelWindowAccumulator(Accumulator):
             self._intensity[slots] = 0.0 if intensity is None else np.asarray(intensity, np.float32)[rows]
             self._keys[slots] = keys
             self._seq[slots] = seq
-            self.index.insert(take_rows(coords, new), slots[new], known=tab, keys=keys[new], pos=pos[new])
+            self.index.insert(lambda: voxel_coords(take_rows(points, rows[new]), self.grid_size), slots[new],
+                              known=tab, keys=keys[new], pos=pos[new])
         self._entries.append(_Entry(int(frame), anchor, seq))
         while len(self._entries) > self.num_scans:
             self._evict(self._entries.popleft())

@@ -167,27 +167,29 @@ class RadiusVotePropagator(Propagator):
         ``|p_i - p_j| <= radius`` and ``w = c_i K(d) > min_weight`` (float32 ``w``
         as :meth:`weights` computes it); per-class sums accumulate in float64.
         """
+        given = points  # the caller's array: the table recognises it (KeyTable.lookup)
         points = np.asarray(points, np.float32).reshape(-1, 3)
         n = len(points)
         out = Propagation.unlabelled(n)
         if n == 0 or len(reference) == 0 or self.radius <= 0:
             return out
         C = self.context.label_set.num_classes
-        finite = np.isfinite(points).all(axis=1)
-        rows_f = np.flatnonzero(finite)
+        table, grid = self._table(reference)
+        lookup = table.lookup(given, grid)  # the finite points in voxel-key order, with table positions
+        rows_f = lookup.rows
         if not len(rows_f):
             return out
-        table, grid = self._table(reference)
         voters = self._sorted_reference(table, reference, C)
-        queries = points[rows_f]
+        queries = take_rows(points, rows_f)
         q_t = queries.T.copy()
-        plan = cell_plan(table, grid, queries, self.radius)
+        plan = cell_plan(table, grid, queries, self.radius, sorted_keys=lookup.keys)
         q_min = q_max = None
         if self.confidence == "sum":
             cell_range = table.directory().label_range(voters.voter_labels)
             plan = plan.with_labels(table, voters.voter_labels, cell_range)
             q_min, q_max = self._reachable_labels(table, plan, voters, q_t, cell_range)
-        _Job(self, table, grid, queries, q_t, rows_f, voters, out, np.zeros(len(rows_f), bool), q_min, q_max).run(plan)
+        _Job(self, table, grid, queries, q_t, rows_f, voters, out, np.zeros(len(rows_f), bool), lookup.pos,
+             q_min, q_max).run(plan)
         return out
 
     def _reachable_labels(self, table: KeyTable, plan: CellPlan, voters: "_Voters", q_t: np.ndarray,
@@ -250,6 +252,7 @@ class _Job:
     voters: _Voters
     out: Propagation
     done: np.ndarray  # (n,) bool, resolved by a shortcut
+    q_pos: np.ndarray  # (n,) int64 searchsorted position of each query's voxel key in the table
     q_min: Optional[np.ndarray] = None  # (n,) int64 label range of the voters in reach (confidence="sum")
     q_max: Optional[np.ndarray] = None
 
@@ -269,16 +272,14 @@ class _Job:
         (``ADJACENT``): in key order these are its own voxel and the voxels above, below or beside it
         in its cell, a few cm away. 99 % of the uniform queries of a drive are decided by these 4
         candidates (against 21 for the query's whole cell); the others go to :meth:`vote`."""
-        keys = self.table.keys
-        sel = (self.q_min == self.q_max)[plan.order] & ~self.done[plan.order]
-        rows = plan.order[sel]
-        if not len(rows) or not len(keys):
+        m = len(self.table)
+        rows = np.flatnonzero((self.q_min == self.q_max) & ~self.done)
+        if not len(rows) or not m:
             return
-        pos = np.searchsorted(keys, plan.query_keys[sel])  # sorted needles: one sweep of the table
+        pos = self.q_pos[rows]
         xyz_t, r2_in = self.voters.xyz_t, self.voters.r2_in
         q = [np.take(self.q_t[ax], rows) for ax in range(3)]
         sure = np.zeros(len(rows), np.int32)
-        m = len(keys)
         for off in ADJACENT:
             at = pos + off
             inside = (at >= 0) & (at < m)
