@@ -33,6 +33,14 @@ def one_point_per_voxel(rng, n: int, grid: float):
     return pts[first], coords[first]
 
 
+def indexed_cloud(rng, n: int, grid: float = 0.05):
+    """:func:`one_point_per_voxel` and a table of 0.25 m cells over it (rows are its slots): (points, table)."""
+    pts, coords = one_point_per_voxel(rng, n, grid)
+    table = KeyTable(CellLayout((5, 5, 5)))
+    table.build(coords, np.arange(len(pts)))
+    return pts, table
+
+
 def ref_cloud(points, labels, conf) -> ReferenceCloud:
     n = len(points)
     return ReferenceCloud(
@@ -220,9 +228,7 @@ def test_radius_blocks_label_range_and_column_subset():
 
     rng = np.random.default_rng(7)
     grid = 0.05
-    ref, coords = one_point_per_voxel(rng, 5000, grid)
-    table = KeyTable(CellLayout((5, 5, 5)))
-    table.build(coords, np.arange(len(ref)))
+    ref, table = indexed_cloud(rng, 5000, grid)
     labels = rng.integers(-1, 3, len(table))  # in table order, -1 ignored
     queries = rng.uniform(-1.7, 1.7, (800, 3)).astype(np.float32)
     plan = cell_plan(table, grid, queries, 0.25)
@@ -249,9 +255,7 @@ def test_label_boxes_bound_every_labelled_point_and_reach_proves_single_labels()
 
     rng = np.random.default_rng(11)
     grid, radius = 0.05, 0.25
-    ref, coords = one_point_per_voxel(rng, 6000, grid)
-    table = KeyTable(CellLayout((5, 5, 5)))
-    table.build(coords, np.arange(len(ref)))
+    ref, table = indexed_cloud(rng, 6000, grid)
     xyz_t = ref[table.slots].T.copy()
     # labels by half-space (so many cells are single-label), a mixed band, and unlabelled points
     labels = np.where(xyz_t[0] < 0, 0, 2) + (np.abs(xyz_t[0]) < 0.3) * rng.integers(0, 2, len(table))
@@ -317,9 +321,7 @@ def test_key_table_lookup_is_exact_and_shared_until_the_table_changes():
     # computation, skip non-finite points, and never be reused once the table's keys changed
     rng = np.random.default_rng(5)
     grid = 0.05
-    ref, coords = one_point_per_voxel(rng, 3000, grid)
-    table = KeyTable(CellLayout((5, 5, 5)))
-    table.build(coords, np.arange(len(ref)))
+    ref, table = indexed_cloud(rng, 3000, grid)
     scan = np.vstack([ref[:500] + 0.001, rng.uniform(-1.5, 1.5, (500, 3))]).astype(np.float32)
     scan[7] = np.nan
     scan[8, 2] = np.inf
