@@ -631,42 +631,60 @@ class LabelBoxes:
         """Boxes from table-ordered ``xyz_t`` ``(3, M)`` float32 and ``labels`` ``(M,)`` int64
         (negative: not counted). ``cell_range``: :meth:`CellDirectory.label_range` of ``labels``,
         when already computed. ``cells``: ``(c,)`` sorted directory indices, the only cells that get
-        entries (the others get none); default all."""
+        entries (the others get none); default all.
+
+        A mixed cell's boxes are exactly its labels' extents. A single-label cell's box is the
+        extent of *all* its points (unlabelled ones too): a box that holds more is still a bound,
+        and it is reduced straight from the table-ordered rows, without gathering them.
+        """
         cmin, cmax = cell_range if cell_range is not None else directory.label_range(labels)
-        u = len(directory.cell_keys)
+        u, m = len(directory.cell_keys), xyz_t.shape[1]
         if cells is None:
             cells = np.arange(u)
-        first, count = directory.starts[:-1][cells], np.diff(directory.starts)[cells]
+        first, end = directory.starts[cells], directory.starts[cells + 1]
         has = cmax[cells] >= 0
-        single = cells[has & (cmin[cells] == cmax[cells])]
-        mixed = cells[has & (cmin[cells] != cmax[cells])]
+        single = has & (cmin[cells] == cmax[cells])
         per_cell = np.zeros(u, np.int64)
-        per_cell[single] = 1
-        # every labelled row of the chosen cells, in table order; a run of one label per cell is an entry
-        # once mixed cells are sorted by label (they are rare: ~2 % of the cells of a drive)
-        pos = expand_ranges(first[has], count[has])
+        per_cell[cells[single]] = 1
+        # single-label cells: min / max over [start, end) of each, by one reduceat over interleaved
+        # (start, end) indices (the odd results, the gaps between cells, are dropped)
+        s_first, s_end = first[single], end[single]
+        idx = np.stack([s_first, s_end], axis=1).ravel()
+        if len(idx) and idx[-1] >= m:
+            idx = idx[:-1]  # the last segment of a reduceat runs to the end anyway
+        s_lo = np.minimum.reduceat(xyz_t, idx, axis=1)[:, ::2] if len(idx) else np.zeros((3, 0), np.float32)
+        s_hi = np.maximum.reduceat(xyz_t, idx, axis=1)[:, ::2] if len(idx) else np.zeros((3, 0), np.float32)
+        # mixed cells (rare: ~2 % of the cells of a drive): labelled rows sorted by (cell, label)
+        mixed = cells[has & ~single]
+        m_first, m_count = directory.starts[mixed], directory.starts[mixed + 1] - directory.starts[mixed]
+        pos = expand_ranges(m_first, m_count)
         lab = np.take(labels, pos)
-        cell_of = np.repeat(cells[has], count[has])
+        cell_of = np.repeat(mixed, m_count)
         keep = lab >= 0
-        if not keep.all():
-            pos, lab, cell_of = pos[keep], lab[keep], cell_of[keep]
+        pos, lab, cell_of = pos[keep], lab[keep], cell_of[keep]
         width = int(lab.max()) + 1 if len(lab) else 1
-        ekey = cell_of * width + lab
-        if len(mixed):
-            in_mixed = np.zeros(u, bool)
-            in_mixed[mixed] = True
-            m = np.flatnonzero(in_mixed[cell_of])
-            o = m[np.argsort(ekey[m], kind="stable")]  # reorder inside the mixed cells only
-            ekey[m], pos[m] = ekey[o], pos[o]
-        runs = run_starts(ekey)
-        e_cell = ekey[runs] // width
-        if len(mixed):
-            per_cell += np.bincount(e_cell[in_mixed[e_cell]], minlength=u)
+        mkey = cell_of * width + lab
+        order = np.argsort(mkey, kind="stable")
+        mkey, pos = mkey[order], pos[order]
+        runs = run_starts(mkey)
+        m_cell = mkey[runs] // width
+        per_cell += np.bincount(m_cell, minlength=u)
+        mp = np.take(xyz_t, pos, axis=1)
+        m_lo = np.minimum.reduceat(mp, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
+        m_hi = np.maximum.reduceat(mp, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
+        # entries in cell order: a single cell's one entry at its start, a mixed cell's in label order
         entry_start = np.r_[0, np.cumsum(per_cell)].astype(np.int64)
-        pts = np.take(xyz_t, pos, axis=1)
-        lo = np.minimum.reduceat(pts, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
-        hi = np.maximum.reduceat(pts, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
-        return LabelBoxes(entry_start, ekey[runs] % width, lo, hi)
+        e = int(entry_start[-1])
+        label = np.empty(e, np.int64)
+        lo = np.empty((3, e), np.float32)
+        hi = np.empty((3, e), np.float32)
+        at = entry_start[cells[single]]
+        label[at], lo[:, at], hi[:, at] = cmax[cells[single]], s_lo, s_hi
+        if len(runs):
+            rank = np.arange(len(runs)) - np.repeat(run_starts(m_cell), np.diff(np.r_[run_starts(m_cell), len(runs)]))
+            at = entry_start[m_cell] + rank
+            label[at], lo[:, at], hi[:, at] = mkey[runs] % width, m_lo, m_hi
+        return LabelBoxes(entry_start, label, lo, hi)
 
     def reachable_range(self, plan: "CellPlan", groups: np.ndarray, queries_t: np.ndarray,
                         r2: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -263,14 +263,19 @@ def test_label_boxes_bound_every_labelled_point_and_reach_proves_single_labels()
     directory = table.directory()
     boxes = LabelBoxes.of(directory, xyz_t, labels)
     cell_of = np.repeat(np.arange(len(directory.cell_keys)), np.diff(directory.starts))
-    for u in rng.choice(len(directory.cell_keys), 300, replace=False):
+    kinds = set()
+    for u in rng.choice(len(directory.cell_keys), 400, replace=False):
         rows = np.flatnonzero((cell_of == u) & (labels >= 0))
         e = slice(boxes.entry_start[u], boxes.entry_start[u + 1])
-        assert boxes.label[e].tolist() == sorted(set(labels[rows].tolist()))
+        present = sorted(set(labels[rows].tolist()))
+        assert boxes.label[e].tolist() == present
         for lab, lo, hi in zip(boxes.label[e], boxes.lo[:, e].T, boxes.hi[:, e].T):
-            pts = xyz_t[:, rows[labels[rows] == lab]]
+            # a mixed cell: exactly the label's extent; a single-label cell: the extent of all its points
+            pts = xyz_t[:, rows[labels[rows] == lab]] if len(present) > 1 else xyz_t[:, cell_of == u]
             np.testing.assert_array_equal(lo, pts.min(axis=1))
             np.testing.assert_array_equal(hi, pts.max(axis=1))
+        kinds.add((len(present), bool((labels[cell_of == u] < 0).any())))
+    assert {(1, True), (1, False), (2, False)} <= kinds  # every case was checked
     # a subset of cells: the others get no entries
     some = np.arange(0, len(directory.cell_keys), 3)
     part = LabelBoxes.of(directory, xyz_t, labels, cells=some)

@@ -29,11 +29,17 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
     centres = np.empty((k, x.shape[1]), np.float64)
     xn = np.einsum("ij,ij->i", x, x)
 
+    buf = np.empty(r, np.float64)  # buffers reused across iterations: fresh multi-MB arrays cost page faults
+
     def sq_dist(c: np.ndarray) -> np.ndarray:  # |x - c|^2 = |x|^2 - 2 x.c + |c|^2: one matrix-vector product
-        return np.maximum(xn - 2.0 * (x @ c) + float(c @ c), 0.0)
+        np.matmul(x, c, out=buf)
+        np.multiply(buf, 2.0, out=buf)
+        np.subtract(xn, buf, out=buf)
+        np.add(buf, float(c @ c), out=buf)
+        return np.maximum(buf, 0.0, out=buf)
 
     centres[0] = x[rng.integers(r)]
-    d2 = sq_dist(centres[0])
+    d2 = sq_dist(centres[0]).copy()
     for c in range(1, k):
         total = d2.sum()
         idx = rng.integers(r) if total <= 0 else int(np.searchsorted(np.cumsum(d2), rng.random() * total))
@@ -41,17 +47,19 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
         np.minimum(d2, sq_dist(centres[c]), out=d2)
     cf = centres
     assign = np.full(r, -1, np.int64)
+    new = np.empty(r, np.int64)
+    score = np.empty((r, k), np.float64)
     rows = np.arange(r)
     cols = [np.ascontiguousarray(x[:, d]) for d in range(x.shape[1])]
     for _ in range(max(1, int(max_iterations))):
         # argmin_c |x - c|^2 = argmin_c (|c|^2 - 2 x.c): one (R, D) x (D, K) product instead of D broadcast
         # passes over the (R, K) matrix (float64 on centred points: no cancellation worth a wrong centre)
-        score = x @ (-2.0 * cf.T)
+        np.matmul(x, -2.0 * cf.T, out=score)
         score += (cf * cf).sum(axis=1)
-        new = score.argmin(axis=1)
+        score.argmin(axis=1, out=new)
         if np.array_equal(new, assign):
             break
-        assign = new
+        assign, new = new, assign
         counts = np.bincount(assign, minlength=k)
         nonempty = counts > 0
         for d, col in enumerate(cols):

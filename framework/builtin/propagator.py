@@ -142,7 +142,10 @@ class RadiusVotePropagator(Propagator):
         """Reference attributes in table order (one gather per frame, so that a block's
         candidates, runs of consecutive table positions, are read sequentially)."""
         slots = table.slots
-        xyz = take_rows(np.asarray(reference.points, np.float32), slots).T.copy()
+        pts = np.asarray(reference.points, np.float32)
+        xyz = np.empty((3, len(slots)), np.float32)
+        for ax in range(3):  # straight into (3, M) rows: no (M, 3) gather and transposed copy
+            np.take(pts[:, ax], slots, out=xyz[ax], mode="clip")
         lab = np.take(reference.labels, slots)
         conf = np.take(reference.confidences, slots).astype(np.float32, copy=False)
         valid = (lab >= 0) & (lab < num_classes) & (conf > self.min_weight)
