@@ -206,20 +206,21 @@ class KeyTable:
         """The voxels of ``points`` ``(N, 3)`` float32 (grid ``grid``) in this table, see :class:`PointLookup`.
 
         The stages of one frame ask for the same scan (the propagator for its queries, the
-        accumulator before inserting it): the last result is kept and returned again for the
-        same array object while the table's keys are unchanged, so the keys are computed,
-        sorted and searched once per frame. The array must not be modified in between.
+        accumulator before inserting it): the last result is kept, with a copy of the points,
+        and returned again for points equal to those while the table's keys are unchanged, so
+        the keys are computed, sorted and searched once per frame. The comparison (a fraction of
+        a millisecond) makes a changed or reused buffer safe: it is looked up again.
         """
-        memo = self._lookup
-        if memo is not None and memo.points is points and memo.grid == grid:
-            return memo
         pts = np.asarray(points, np.float32).reshape(-1, 3)
+        memo = self._lookup
+        if memo is not None and memo.grid == grid and np.array_equal(memo.points, pts, equal_nan=True):
+            return memo
         rows = np.flatnonzero(np.isfinite(pts).all(axis=1))
         keys = self.layout.keys(voxel_coords(take_rows(pts, rows), grid))
         order = np.argsort(keys, kind="stable")  # stable: a voxel's rows stay ascending
         keys, rows = keys[order], rows[order]
         pos, hit = self.locate(keys)
-        self._lookup = PointLookup(points, float(grid), rows, keys, pos, hit)
+        self._lookup = PointLookup(pts.copy(), float(grid), rows, keys, pos, hit)
         return self._lookup
 
     def directory(self) -> "CellDirectory":
@@ -355,7 +356,7 @@ class PointLookup:
     """A point array's voxels in a :class:`KeyTable` (see :meth:`KeyTable.lookup`).
 
     Attributes:
-        points: the array looked up (kept to recognise it).
+        points: ``(N, 3)`` float32 a copy of the points looked up (to recognise them).
         grid: the grid voxel size of the keys.
         rows: ``(n,)`` int64 the rows of its finite points, sorted by voxel key (ascending rows
             within a voxel).

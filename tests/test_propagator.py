@@ -340,10 +340,16 @@ def test_key_table_lookup_is_exact_and_shared_until_the_table_changes():
     np.testing.assert_array_equal(look.pos, pos)
     np.testing.assert_array_equal(look.hit, hit)
     assert 7 not in look.rows and 8 not in look.rows and look.hit.sum() >= 400
-    assert table.lookup(scan, grid) is look  # same array, same table: shared
+    assert table.lookup(scan, grid) is look  # same points, same table: shared
+    assert table.lookup(scan.astype(np.float64), grid) is look  # equal points in another array: shared
+    reused = scan.copy()
+    reused[3] += 1.0  # a buffer refilled with another scan is looked up again
+    assert not np.array_equal(table.lookup(reused, grid).keys, look.keys)
+    look = table.lookup(scan, grid)
     table.insert_sorted(np.array([table.keys[0] - 1]), np.array([len(ref)]))
     again = table.lookup(scan, grid)
     assert again is not look  # the keys changed: positions are recomputed
     np.testing.assert_array_equal(again.pos, np.searchsorted(table.keys, again.keys))
     assert (again.pos != look.pos).mean() > 0.9
-    assert table.lookup(scan.copy(), grid) is not again  # another array: computed again
+    moved = scan + np.float32(0.01)
+    assert table.lookup(moved, grid) is not again  # other points: computed again

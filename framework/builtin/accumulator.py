@@ -147,7 +147,6 @@ class VoxelWindowAccumulator(Accumulator):
     ) -> None:
         """Insert one scan. ``points`` ``(N, 3)`` world frame, ``labels`` ``(N,)`` int64,
         ``confidences`` ``(N,)`` in [0, 1], ``pose`` ``(4, 4)`` world <- lidar."""
-        given = points  # the caller's array: the table may have looked it up already (KeyTable.lookup)
         points = np.asarray(points, np.float32).reshape(-1, 3)
         n = len(points)
         labels = np.asarray(labels, np.int64).reshape(-1)
@@ -184,7 +183,7 @@ class VoxelWindowAccumulator(Accumulator):
             tab = self._primary
             # the finite points in voxel-key order with their table positions (computed by the propagator
             # for this frame when the table has not changed since); the first row of each voxel wins
-            lookup = tab.lookup(given, self.grid_size)
+            lookup = tab.lookup(points, self.grid_size)
             in_range = keep[lookup.rows]
             keys = lookup.keys[in_range]
             first = run_starts(keys)

@@ -170,7 +170,6 @@ class RadiusVotePropagator(Propagator):
         ``|p_i - p_j| <= radius`` and ``w = c_i K(d) > min_weight`` (float32 ``w``
         as :meth:`weights` computes it); per-class sums accumulate in float64.
         """
-        given = points  # the caller's array: the table recognises it (KeyTable.lookup)
         points = np.asarray(points, np.float32).reshape(-1, 3)
         n = len(points)
         out = Propagation.unlabelled(n)
@@ -178,7 +177,7 @@ class RadiusVotePropagator(Propagator):
             return out
         C = self.context.label_set.num_classes
         table, grid = self._table(reference)
-        lookup = table.lookup(given, grid)  # the finite points in voxel-key order, with table positions
+        lookup = table.lookup(points, grid)  # the finite points in voxel-key order, with table positions
         rows_f = lookup.rows
         if not len(rows_f):
             return out
