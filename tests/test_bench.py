@@ -24,6 +24,11 @@ def test_bench_writes_every_suite(tmp_path):
     out = res.stdout + res.stderr
     assert f"{geo['geometric_total_ms_median']:.1f} ms   (goal 100 ms: " in out
     assert f"{geo['ms_per_frame_median']['propagator']:.1f} ms" in out
+    # the propagator's own breakdown: its steps, which add up to (almost all of) the stage's time
+    steps = geo["propagator_steps_ms_median"]
+    assert {"lookup", "reference", "plan", "pass1", "pass2"} <= set(steps)
+    assert 0 < sum(steps.values()) <= geo["ms_per_frame_median"]["propagator"] * 1.05 + 0.5
+    assert "propagator steps (ms): lookup" in out
 
 
 def test_unknown_suite_is_one_line(tmp_path):

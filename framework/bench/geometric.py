@@ -206,6 +206,7 @@ def run(
         scans, source = synthetic_street(frames, seed), "synthetic_street"
     warm = max(1, min(num_scans, frames - 1))  # measure once the window is full
     per_stage: Dict[str, List[float]] = {k: [] for k in GEOMETRIC}
+    prop_steps: Dict[str, List[float]] = {}
     totals: List[float] = []
     base_prop: List[float] = []
     ours_prop: List[float] = []
@@ -229,6 +230,8 @@ def run(
         for k in GEOMETRIC:
             per_stage[k].append(secs.get(k, 0.0))
         totals.append(sum(secs.get(k, 0.0) for k in GEOMETRIC))
+        for k, v in getattr(pipe.propagator, "step_seconds", {}).items():
+            prop_steps.setdefault(k, []).append(v)
         sizes.append(len(scan))
         ref_sizes.append(len(ref))
         batch_sizes.append(len(res.batch))
@@ -292,6 +295,7 @@ def run(
         "batch_points_median": float(np.median(batch_sizes)) if batch_sizes else 0.0,
         "ms_per_frame_median": {k: _median_ms(v) for k, v in per_stage.items()},
         "geometric_total_ms_median": _median_ms(totals),
+        "propagator_steps_ms_median": {k: _median_ms(v) for k, v in prop_steps.items()},
         "peak_rss_mb": peak_rss_mb,
         "baselines": {
             "propagation_ours_ms": _median_ms(ours_prop),
@@ -325,6 +329,9 @@ def summary(figures: Dict[str, object]) -> str:
     lines += [f"  {k:<12s} {v:8.1f} ms" for k, v in ms.items()]
     verdict = "met" if total <= GOAL_MS else f"NOT met, {total / GOAL_MS:.1f}x over"
     lines.append(f"  {'total':<12s} {total:8.1f} ms   (goal {GOAL_MS:.0f} ms: {verdict})")
+    steps = figures.get("propagator_steps_ms_median") or {}
+    if steps:
+        lines.append("  propagator steps (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in steps.items()))
     base = figures["baselines"]
     if base.get("propagation_speedup"):
         lines.append(f"  propagation vs cKDTree: {base['propagation_speedup']:.1f}x "

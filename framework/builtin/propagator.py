@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass
 from typing import Optional
 
@@ -69,6 +70,11 @@ class RadiusVotePropagator(Propagator):
     hash_cell: ``radius`` (cells of the radius) or ``search_voxel`` (cells of
         exactly ``search_voxel``, all 27 neighbours visited; slower, same result).
     max_pairs: candidate pairs per processing chunk (bounds memory).
+
+    After each call, ``step_seconds`` holds the wall time of its steps (``lookup``: the scan's
+    voxel keys and table positions, which the accumulator's insert then reuses; ``reference``,
+    ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``); ``labelprop-bench``
+    reports their medians.
     """
 
     def __init__(
@@ -103,6 +109,7 @@ class RadiusVotePropagator(Propagator):
         self.sure_votes = max(1, math.ceil(1.0 / self.min_weight - 1e-9))  # this many sure votes: sum > 1
         log_base = math.log(1.0 / self.min_weight) if kernel == "exp" else math.log2(1.0 / self.min_weight)
         self.radius = self.d_p * math.sqrt(log_base) if self.min_weight < 1 else 0.0
+        self.step_seconds: dict = {}
         if self.radius > self.search_voxel:
             raise ConfigError(
                 f"propagator: vote radius {self.radius:.3f} m (from d_p={d_p}, min_weight={min_weight}) exceeds "
@@ -173,25 +180,32 @@ class RadiusVotePropagator(Propagator):
         points = np.asarray(points, np.float32).reshape(-1, 3)
         n = len(points)
         out = Propagation.unlabelled(n)
+        self.step_seconds = {}
         if n == 0 or len(reference) == 0 or self.radius <= 0:
             return out
+        lap = _Laps(self.step_seconds)
         C = self.context.label_set.num_classes
         table, grid = self._table(reference)
         lookup = table.lookup(points, grid)  # the finite points in voxel-key order, with table positions
         rows_f = lookup.rows
+        lap("lookup")
         if not len(rows_f):
             return out
         voters = self._sorted_reference(table, reference, C)
+        lap("reference")
         queries = take_rows(points, rows_f)
         q_t = queries.T.copy()
         plan = cell_plan(table, grid, queries, self.radius, sorted_keys=lookup.keys)
+        lap("plan")
         q_min = q_max = None
         if self.confidence == "sum":
             cell_range = table.directory().label_range(voters.voter_labels)
             plan = plan.with_labels(table, voters.voter_labels, cell_range)
+            lap("label_ranges")
             q_min, q_max = self._reachable_labels(table, plan, voters, q_t, cell_range)
+            lap("label_reach")
         _Job(self, table, grid, queries, q_t, rows_f, voters, out, np.zeros(len(rows_f), bool), lookup.pos,
-             q_min, q_max).run(plan)
+             q_min, q_max).run(plan, lap)
         return out
 
     def _reachable_labels(self, table: KeyTable, plan: CellPlan, voters: "_Voters", q_t: np.ndarray,
@@ -218,6 +232,20 @@ class RadiusVotePropagator(Propagator):
             rows, lmin, lmax = boxes.reachable_range(plan, mixed, q_t, reach)
             q_min[rows], q_max[rows] = lmin, lmax
         return q_min, q_max
+
+
+class _Laps:
+    """Wall time of consecutive steps: ``lap(name)`` adds the seconds since the previous lap to
+    ``seconds[name]`` (the propagator's :attr:`RadiusVotePropagator.step_seconds`)."""
+
+    def __init__(self, seconds: dict) -> None:
+        self.seconds = seconds
+        self.last = time.perf_counter()
+
+    def __call__(self, name: str) -> None:
+        now = time.perf_counter()
+        self.seconds[name] = self.seconds.get(name, 0.0) + now - self.last
+        self.last = now
 
 
 @dataclass
@@ -258,14 +286,16 @@ class _Job:
     q_min: Optional[np.ndarray] = None  # (n,) int64 label range of the voters in reach (confidence="sum")
     q_max: Optional[np.ndarray] = None
 
-    def run(self, plan: CellPlan) -> None:
+    def run(self, plan: CellPlan, lap: "_Laps") -> None:
         p = self.prop
         if self.q_max is not None:
             self.done |= self.q_max < 0  # no voter in reach: stays unlabelled, as the full vote leaves it
             self.sure_pass(plan)
             plan = plan.subset(~self.done)  # the same queries' indices: rows stay valid for rows_f and q_t
+            lap("pass1")
         for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, plan=plan):
             self.vote(block)
+        lap("pass2")
 
     def sure_pass(self, plan: CellPlan) -> None:
         """Pass 1, for the queries whose voters in reach all carry one label L ("uniform"): one with
