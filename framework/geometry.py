@@ -792,29 +792,28 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float,
     gcount = np.diff(np.r_[starts, n])
     g = len(starts)
     directory = table.directory()
-    col_cell = np.empty((g, 9), np.int64)
-    col_hi = np.empty((g, 9), np.int64)
     # cell keys are bit fields (cx, cy, cz): a neighbour cell's key is the group's key plus a constant
     # (the biased cell coordinates stay inside their fields, see COORD_LIMIT)
     shift_x, shift_y = layout.cell_bits[2] + layout.cell_bits[1], layout.cell_bits[2]
-
+    # column c = 3 * (dx + 1) + (dy + 1): cells (cx + dx, cy + dy, cz - 1 .. cz + 1); all 9 columns of all
+    # groups at once, as a (9, g) array (each row sorted, so the search reads the directory in 9 sweeps)
+    off = np.array([(c // 3 - 1) * (1 << shift_x) + (c % 3 - 1) * (1 << shift_y) for c in range(9)], np.int64)
+    lowest = base[None, :] + (off - 1)[:, None]  # (9, g) key of (.., cz - 1)
     keys = directory.cell_keys
     u = len(keys)
-    for c in range(9):  # column c = 3 * (dx + 1) + (dy + 1): cells (cx + dx, cy + dy, cz - 1 .. cz + 1)
-        off = (c // 3 - 1) * (1 << shift_x) + (c % 3 - 1) * (1 << shift_y)
-        first = np.searchsorted(keys, base + (off - 1), side="left")
-        # the column's cells are the (at most 3) directory entries from `first` with keys <= (.., cz + 1):
-        # three gathers instead of a second search
-        last_key = base + (off + 1)
-        n = np.zeros(g, np.int64)
-        for j in range(3 if u else 0):
-            at = first + j
-            n += (at < u) & (keys[np.minimum(at, u - 1)] <= last_key)
-        col_cell[:, c] = first
-        col_hi[:, c] = first + n
+    first = np.searchsorted(keys, lowest.ravel(), side="left")
+    # the column's cells are the (at most 3) directory entries from `first` with keys <= (.., cz + 1):
+    # three gathers instead of a second search
+    last_key = lowest.ravel() + 2
+    count = np.zeros(len(first), np.int64)
+    for j in range(3 if u else 0):
+        at = np.minimum(first + j, u - 1)
+        count += (first + j < u) & (np.take(keys, at) <= last_key)
+    col_cell = np.ascontiguousarray(first.reshape(9, g).T)  # (g, 9) rows: later steps gather whole groups
+    col_ncell = np.ascontiguousarray(count.reshape(9, g).T)
     col_lo = directory.starts[col_cell]
-    return CellPlan(order, starts, gcount, col_lo, directory.starts[col_hi] - col_lo, col_cell, col_hi - col_cell,
-                    base)
+    return CellPlan(order, starts, gcount, col_lo, directory.starts[col_cell + col_ncell] - col_lo, col_cell,
+                    col_ncell, base)
 
 
 def radius_blocks(

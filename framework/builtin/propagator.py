@@ -155,20 +155,31 @@ class RadiusVotePropagator(Propagator):
             np.take(pts[:, ax], slots, out=xyz[ax], mode="clip")
         lab = np.take(reference.labels, slots)
         conf = np.take(reference.confidences, slots).astype(np.float32, copy=False)
-        valid = (lab >= 0) & (lab < num_classes) & (conf > self.min_weight)
+        invalid = lab < 0
+        invalid |= lab >= num_classes
+        invalid |= conf <= self.min_weight
         mw = np.float32(self.min_weight)
-        ratio = np.maximum(conf, mw) / mw  # float32: its rounding (~1e-7) is far inside the margins below
-        logs = np.log(ratio) if self.kernel == "exp" else np.log2(ratio)
+        # in place, one pass per operation (the same float32 operations, so the same bits, as
+        # ratio = max(c, mw) / mw; base = log(ratio) d_p^2; r2 = min(base (1 + 1e-4) + 1e-6, r^2); ...)
+        base = np.maximum(conf, mw)
+        base /= mw  # float32: its rounding (~1e-7) is far inside the margins below
+        (np.log if self.kernel == "exp" else np.log2)(base, out=base)
+        base *= np.float32(self.d_p * self.d_p)
         r2_full = np.float32(self.radius * self.radius)
         # w = c K(d) > min_weight  <=>  d^2 < d_p^2 log(c / min_weight); the margin (relative 1e-4,
         # absolute 1e-6 m^2) covers float32 rounding of w, the exact test w > min_weight follows
-        base = logs * np.float32(self.d_p * self.d_p)
-        r2 = np.minimum(base * np.float32(1 + 1e-4) + np.float32(1e-6), r2_full)
-        r2[~valid] = -1.0
+        r2 = base * np.float32(1 + 1e-4)
+        r2 += np.float32(1e-6)
+        np.minimum(r2, r2_full, out=r2)
+        r2[invalid] = -1.0
         # inside r2_in a vote passes for sure: w >= min_weight * (1 + 1e-5) before float32 rounding (~3e-7)
-        r2_in = np.minimum(base * np.float32(1 - 1e-4) - np.float32(1e-6), r2_full * np.float32(1 - 1e-6))
-        r2_in[~valid] = -1.0
-        return _Voters(xyz, r2, r2_in, np.where(valid, lab, 0), np.where(valid, lab, -1), conf)
+        r2_in = base
+        r2_in *= np.float32(1 - 1e-4)
+        r2_in -= np.float32(1e-6)
+        np.minimum(r2_in, r2_full * np.float32(1 - 1e-6), out=r2_in)
+        r2_in[invalid] = -1.0
+        lab[invalid] = -1
+        return _Voters(xyz, r2, r2_in, lab, conf)
 
     def propagate(self, reference: ReferenceCloud, points: np.ndarray) -> Propagation:
         """``points`` ``(N, 3)`` float32 world frame -> labels ``(N,)`` int64, confidences ``(N,)`` float32.
@@ -256,15 +267,13 @@ class _Voters:
     squared distance beyond which its vote cannot pass ``min_weight``, padded by a
     rounding margin and capped at the search radius (-1 for points that cannot
     vote: unknown label, ``c <= min_weight``); ``r2_in (M,) float32``: the squared
-    distance within which its vote passes for sure (-1 likewise); ``labels (M,)
-    int64`` (0 where invalid); ``voter_labels (M,) int64`` (-1 where invalid);
-    ``conf (M,) float32``.
+    distance within which its vote passes for sure (-1 likewise); ``voter_labels (M,)
+    int64`` (-1 where invalid); ``conf (M,) float32``.
     """
 
     xyz_t: np.ndarray
     r2: np.ndarray
     r2_in: np.ndarray
-    labels: np.ndarray
     voter_labels: np.ndarray
     conf: np.ndarray
 
@@ -357,7 +366,8 @@ class _Job:
         d2 = block_sq_dists(block, self.q_t, np.take(v.xyz_t, cand, axis=1))  # (k, Cn)
         r2_c = np.take(v.r2, cand)
         conf_c = np.take(v.conf, cand)
-        code_c = block.owner() * C + np.take(v.labels, cand)  # (Cn,) sub-group * C + label
+        # (Cn,) sub-group * C + label; candidates that cannot vote (label -1) have r2 < 0 and are never read
+        code_c = block.owner() * C + np.take(v.voter_labels, cand)
         k, s = block.rows.shape
         nc = k * s
         resolved = None
