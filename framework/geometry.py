@@ -234,7 +234,11 @@ class KeyTable:
 
     @property
     def nbytes(self) -> int:
-        return self.keys.nbytes + self.slots.nbytes
+        """Bytes of the keys and slots, plus the kept lookup while there is one (it lives from a
+        frame's propagation to its insert, which changes the keys and drops it)."""
+        memo = self._lookup
+        held = 0 if memo is None else sum(a.nbytes for a in (memo.points, memo.rows, memo.keys, memo.pos, memo.hit))
+        return self.keys.nbytes + self.slots.nbytes + held
 
     def build(self, coords: np.ndarray, slots: np.ndarray) -> None:
         """Replace the table by ``(N, 3)`` grid coords (unique voxels) and their ``(N,)`` slots."""
