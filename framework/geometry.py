@@ -220,7 +220,10 @@ class KeyTable:
         order = np.argsort(keys, kind="stable")  # stable: a voxel's rows stay ascending
         keys, rows = keys[order], rows[order]
         pos, hit = self.locate(keys)
-        self._lookup = PointLookup(pts.copy(), float(grid), rows, keys, pos, hit)
+        arrays = (pts.copy(), rows, keys, pos, hit)
+        for a in arrays:  # shared by the stages of a frame: nobody may change it under the others
+            a.setflags(write=False)
+        self._lookup = PointLookup(arrays[0], float(grid), *arrays[1:])
         return self._lookup
 
     def directory(self) -> "CellDirectory":

@@ -20,11 +20,12 @@ key-table order; each point gets a prefilter radius ``d^2 < d_p^2 ln(c_i / min_w
 With ``confidence="sum"`` each query first gets the range of voter labels that
 may reach it: its group's 27-cell label range, or, where that holds several
 labels, the per-cell, per-label boxes within the radius (:class:`LabelBoxes`).
-A first pass then resolves, from the query's own cell only, the queries with a
-single label ``L`` in reach and ``ceil(1 / min_weight)`` votes that pass for
-sure: their result is ``L`` with confidence ``min(sum, 1) = 1``, exactly what the
-full vote gives (no voter in reach: unlabelled, as the vote leaves it). The
-other queries go through the full 27-cell blocks and a per-row ``bincount`` vote.
+A first pass then resolves the queries with a single label ``L`` in reach and
+``ceil(1 / min_weight)`` votes that pass for sure among the 4 table entries next
+to their voxel key: their result is ``L`` with confidence ``min(sum, 1) = 1``,
+exactly what the full vote gives (no voter in reach: unlabelled, as the vote
+leaves it). The other queries go through the full 27-cell blocks and a per-row
+``bincount`` vote.
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellBlock, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan, radius_blocks, take_rows,
-    voxel_coords,
+    CellBlock, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan, radius_blocks,
+    take_rows, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Propagator
