@@ -624,7 +624,9 @@ class LabelBoxes:
     Attributes:
         entry_start: ``(U + 1,)`` int64.
         label: ``(E,)`` int64 the entry's label.
-        lo, hi: ``(3, E)`` float32 the box of the cell's points with that label.
+        lo, hi: ``(3, E)`` float32 a box holding the cell's points with that label (exactly
+            their extent in a mixed cell, the extent of all the cell's points in a single-label
+            cell; see :meth:`of`).
     """
 
     entry_start: np.ndarray
