@@ -604,6 +604,20 @@ class CellPlan:
         g_min = np.where(nonempty, col_min, big).min(axis=1, initial=big)
         return replace(self, label_min=g_min, label_max=g_max)
 
+    def own_cells(self, table: KeyTable) -> "CellPlan":
+        """The same groups with each group's candidates cut down to its own cell (an inexact search:
+        for the propagator's first pass, whose decisions hold whatever the other cells add).
+        Label ranges, when present, stay those of the full 27-cell neighbourhood."""
+        directory = table.directory()
+        lo = np.zeros_like(self.col_lo)
+        cnt = np.zeros_like(self.col_cnt)
+        if len(directory.cell_keys) and len(self.cell_key):
+            i = np.minimum(np.searchsorted(directory.cell_keys, self.cell_key), len(directory.cell_keys) - 1)
+            hit = directory.cell_keys[i] == self.cell_key
+            lo[:, 4] = np.where(hit, directory.starts[i], 0)
+            cnt[:, 4] = np.where(hit, directory.starts[i + 1] - directory.starts[i], 0)
+        return replace(self, col_lo=lo, col_cnt=cnt)
+
     def cells_of(self, groups: np.ndarray, num_cells: int) -> np.ndarray:
         """Sorted directory indices ``(c,)`` int64 of the occupied cells in the 27-cell
         neighbourhoods of ``groups`` ``(G,)`` (``num_cells``: the directory's size)."""

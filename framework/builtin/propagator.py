@@ -313,8 +313,10 @@ class _Job:
         ``sure_votes`` sure votes (d^2 <= r2_in) is labelled L with confidence min(sum, 1) = 1, whatever
         the other voters add. The candidates are the table entries next to the query's voxel key
         (``ADJACENT``): in key order these are its own voxel and the voxels above, below or beside it
-        in its cell, a few cm away. 99 % of the uniform queries of a drive are decided by these 4
-        candidates (against 21 for the query's whole cell); the others go to :meth:`vote`."""
+        in its cell, a few cm away. 99 % of the uniform queries of a simulated drive with a 20-scan
+        reference are decided by these 4 candidates (against 21 for the query's whole cell); on a
+        sparse reference (5 real KITTI scans) only 55 % are, so the rest then read their whole own
+        cell, and only those still open go to :meth:`vote`."""
         m = len(self.table)
         rows = np.flatnonzero((self.q_min == self.q_max) & ~self.done)
         if not len(rows) or not m:
@@ -340,6 +342,16 @@ class _Job:
             rows, sure = rows[~decided], sure[~decided]
             if not len(rows):
                 return
+        # a sparse reference (few scans, far from the sensor) often has no close neighbours in key order:
+        # the rest try their whole own cell before the 27-cell blocks of pass 2
+        active = np.zeros(len(self.done), bool)
+        active[rows] = True
+        p = self.prop
+        for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs,
+                                   plan=plan.subset(active).own_cells(self.table)):
+            d2 = block_sq_dists(block, self.q_t, np.take(xyz_t, block.cand, axis=1))
+            resolved = self.resolve_uniform(block, d2, np.ones(block.rows.shape, bool))
+            self.done[block.rows[resolved]] = True
 
     def settle_uniform(self, rows: np.ndarray) -> None:
         """Label uniform queries ``rows`` ``(r,)`` int64 with their single label in reach (-1 when dynamic),
