@@ -315,7 +315,7 @@ class _Job:
         (``ADJACENT``): in key order these are its own voxel and the voxels above, below or beside it
         in its cell, a few cm away. 99 % of the uniform queries of a simulated drive with a 20-scan
         reference are decided by these 4 candidates (against 21 for the query's whole cell); on a
-        sparse reference (5 real KITTI scans) only 55 % are, so the rest then read their whole own
+        sparse reference (5 real KITTI scans) only 45 % are, so the rest then read their whole own
         cell, and only those still open go to :meth:`vote`."""
         m = len(self.table)
         rows = np.flatnonzero((self.q_min == self.q_max) & ~self.done)
