@@ -123,10 +123,9 @@ class SubvoxelDensifier(Densifier):
                 return rows, counts
         # no incremental index: a one-off table (sort of the whole reference)
         table = KeyTable(CellLayout((1, 1, 1)))
-        keys = pack_keys(self._voxelise(reference.points, None)[0])
-        order = np.argsort(keys, kind="stable")
-        table.keys, table.slots = keys[order], order.astype(np.int64)
-        wanted = pack_keys(cells)
+        table.build(self._voxelise(reference.points, None, with_sub=False)[0],
+                    np.arange(len(reference), dtype=np.int64))
+        wanted = table.layout.keys(cells)
         lo = np.searchsorted(table.keys, wanted, side="left")
         hi = np.searchsorted(table.keys, wanted, side="right")
         counts = hi - lo

@@ -142,9 +142,7 @@ class RadiusVotePropagator(Propagator):
         cell = self.search_voxel if self.hash_cell == "search_voxel" else max(self.radius, 1e-3)
         cell = min(cell, self.search_voxel)
         table = KeyTable(CellLayout((1, 1, 1)))
-        keys = table.layout.keys(voxel_coords(reference.points, cell))
-        order = np.argsort(keys, kind="stable")
-        table.keys, table.slots = keys[order], order.astype(np.int64)
+        table.build(voxel_coords(reference.points, cell), np.arange(len(reference), dtype=np.int64))
         return table, cell
 
     def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int) -> "_Voters":
