@@ -87,6 +87,13 @@ def run_starts(sorted_values: np.ndarray) -> np.ndarray:
     return np.flatnonzero(head)
 
 
+def run_ranks(counts: np.ndarray) -> np.ndarray:
+    """``(sum(counts),)`` int64 ``0 .. c - 1`` for each run length ``c`` of ``counts`` ``(s,)``: each
+    element's position in its run, for elements laid out run after run."""
+    counts = np.asarray(counts, np.int64)
+    return np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
+
+
 def pack_keys(coords: np.ndarray) -> np.ndarray:
     """``(N, 3)`` int64 voxel coordinates -> ``(N,)`` int64 keys (lexicographic x, y, z order)."""
     c = np.asarray(coords, dtype=np.int64) + PACK_BIAS
@@ -318,7 +325,7 @@ class KeyTable:
         clo, chi = layout.cells(lo), layout.cells(hi)
         nx = chi[:, 0] - clo[:, 0] + 1
         box = np.repeat(np.arange(s), nx)  # one (box, cx) slab per row
-        cx = clo[box, 0] + (np.arange(len(box)) - np.repeat(np.cumsum(nx) - nx, nx))
+        cx = clo[box, 0] + run_ranks(nx)
         # cell keys are bit fields (cx, cy, cz): the cells (cx, cy_lo.., cz_lo) .. (cx, cy_hi, cz_hi) are one
         # range of the cell directory (two searches per slab); it also holds the cells of the slab's
         # columns above and below the box, dropped by their cz
@@ -705,8 +712,7 @@ class LabelBoxes:
         at = entry_start[cells[single]]
         label[at], lo[:, at], hi[:, at] = cmax[cells[single]], s_lo, s_hi
         if len(runs):
-            rank = np.arange(len(runs)) - np.repeat(run_starts(m_cell), np.diff(np.r_[run_starts(m_cell), len(runs)]))
-            at = entry_start[m_cell] + rank
+            at = entry_start[m_cell] + run_ranks(np.diff(np.r_[run_starts(m_cell), len(runs)]))
             label[at], lo[:, at], hi[:, at] = mkey[runs] % width, m_lo, m_hi
         return LabelBoxes(entry_start, label, lo, hi)
 
@@ -883,8 +889,7 @@ def radius_blocks(
     gcand = col_cnt.sum(axis=1)  # candidates per group
     nsub = (gcount + width - 1) // width
     sub_group = np.repeat(np.arange(g), nsub)
-    first_in_group = np.r_[0, np.cumsum(nsub)[:-1]]
-    sub_rank = np.arange(len(sub_group)) - first_in_group[sub_group]
+    sub_rank = run_ranks(nsub)
     sub_start = starts[sub_group] + sub_rank * width
     sub_size = np.minimum(width, gcount[sub_group] - sub_rank * width)
     for k in range(1, width + 1):
