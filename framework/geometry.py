@@ -575,6 +575,8 @@ class CellPlan:
     label_min: Optional[np.ndarray] = None
     label_max: Optional[np.ndarray] = None
 
+    _PER_GROUP = ("col_lo", "col_cnt", "col_cell", "col_ncell", "cell_key", "label_min", "label_max")
+
     def subset(self, active: np.ndarray) -> "CellPlan":
         """The plan of the queries with ``active`` ``(N,)`` bool set (no new searches)."""
         gid = np.repeat(np.arange(len(self.starts)), self.gcount)
@@ -582,11 +584,9 @@ class CellPlan:
         order, gid = self.order[keep], gid[keep]
         first = run_starts(gid)
         groups = gid[first]
-        lab = self.label_min is not None
-        return CellPlan(order, first, np.diff(np.r_[first, len(order)]).astype(np.int64),
-                        self.col_lo[groups], self.col_cnt[groups], self.col_cell[groups], self.col_ncell[groups],
-                        self.cell_key[groups], self.label_min[groups] if lab else None,
-                        self.label_max[groups] if lab else None)
+        per_group = {name: getattr(self, name)[groups] for name in self._PER_GROUP if getattr(self, name) is not None}
+        return replace(self, order=order, starts=first, gcount=np.diff(np.r_[first, len(order)]).astype(np.int64),
+                       **per_group)
 
     def with_labels(self, table: KeyTable, labels: np.ndarray,
                     cell_range: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> "CellPlan":
