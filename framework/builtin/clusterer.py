@@ -1,7 +1,7 @@
 """Clusterer ``kmeans``: seeded, vectorised K-means on the residual points.
 
 k-means++ initialisation (a loop over the K_c centres, vectorised over points),
-then Lloyd iterations (numpy, float64, one matrix product per iteration) until the assignment
+then Lloyd iterations (torch: one float32 matrix product and a packed-key min per iteration) until the assignment
 stops changing or ``max_iterations``. Empty clusters are re-seeded with the
 point farthest from its centre. Fewer residual points than K_c gives at most
 one cluster per distinct point; no residual point gives ``Clusters.none()``.
@@ -10,6 +10,7 @@ one cluster per distinct point; no residual point gives ``Clusters.none()``.
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from labelprop.errors import ConfigError
 from labelprop.registry import register
@@ -20,55 +21,81 @@ FEATURES = {"xyz": (0, 1, 2), "xy": (0, 1)}
 
 
 def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int = 20) -> np.ndarray:
-    """Cluster ``x`` ``(R, D)`` float into at most ``k`` groups; returns ``(R,)`` int64 ids in ``0..k-1``."""
+    """Cluster ``x`` ``(R, D)`` float into at most ``k`` groups; returns ``(R,)`` int64 ids in ``0..k-1``.
+
+    k-means++ seeding in numpy float64, then Lloyd iterations: the assignment is one
+    ``(K, D + 1) x (D + 1, R)`` float32 torch product giving ``|x - c|^2`` on centred points and a
+    min over packed keys (below); the centres are means accumulated in float64. torch rather than
+    numpy for the product: numpy's OpenBLAS threads spin after each product and slow whatever runs
+    next (the K-means alone ran 1.7x slower with them), and numpy's argmin over short rows is slow.
+    """
     r = len(x)
-    x = x.astype(np.float64)
+    x = np.asarray(x, np.float64)
     x = x - x.mean(axis=0)
     k = int(min(k, r))
+    cols = [np.ascontiguousarray(x[:, d]) for d in range(x.shape[1])]
+    xn = sum(c * c for c in cols)
+
+    def sq_dist(c: np.ndarray, out: np.ndarray) -> np.ndarray:  # |x - c|^2, one column at a time (no BLAS)
+        np.subtract(cols[0], c[0], out=out)
+        np.multiply(out, out, out=out)
+        for d in range(1, len(cols)):
+            t = cols[d] - c[d]
+            t *= t
+            out += t
+        return out
+
     # k-means++ seeding
     centres = np.empty((k, x.shape[1]), np.float64)
-    xn = np.einsum("ij,ij->i", x, x)
-
-    buf = np.empty(r, np.float64)  # buffers reused across iterations: fresh multi-MB arrays cost page faults
-
-    def sq_dist(c: np.ndarray) -> np.ndarray:  # |x - c|^2 = |x|^2 - 2 x.c + |c|^2: one matrix-vector product
-        np.matmul(x, c, out=buf)
-        np.multiply(buf, 2.0, out=buf)
-        np.subtract(xn, buf, out=buf)
-        np.add(buf, float(c @ c), out=buf)
-        return np.maximum(buf, 0.0, out=buf)
-
     centres[0] = x[rng.integers(r)]
-    d2 = sq_dist(centres[0]).copy()
+    d2 = sq_dist(centres[0], np.empty(r))
+    buf = np.empty(r)
     for c in range(1, k):
         total = d2.sum()
         idx = rng.integers(r) if total <= 0 else int(np.searchsorted(np.cumsum(d2), rng.random() * total))
         centres[c] = x[min(idx, r - 1)]
-        np.minimum(d2, sq_dist(centres[c]), out=d2)
+        np.minimum(d2, sq_dist(centres[c], buf), out=d2)
+
+    d = x.shape[1]
+    xt = torch.from_numpy(np.concatenate([x.T, np.ones((1, r))]).astype(np.float32))  # (D + 1, R)
+    x_sq = torch.from_numpy(xn.astype(np.float32))
+    bits = max(1, (k - 1).bit_length())
+    # the argmin as a min over packed keys: non-negative float32 squared distances order like their
+    # bit patterns as int32; the low `bits` mantissa bits are replaced by the centre index, so one int32
+    # min per point (a vectorised reduction over the K rows) gives the nearest centre (ties within a
+    # relative 2^(bits - 23) go to the lower index). torch's argmin over short rows is ~2x slower.
+    packed = bits <= 8
+    centre_id = torch.arange(k, dtype=torch.int32)[:, None]
+    keep_bits = torch.tensor(-(1 << bits), dtype=torch.int32)
     cf = centres
     assign = np.full(r, -1, np.int64)
-    new = np.empty(r, np.int64)
-    score = np.empty((r, k), np.float64)
-    rows = np.arange(r)
-    cols = [np.ascontiguousarray(x[:, d]) for d in range(x.shape[1])]
+    d2 = torch.empty((k, r), dtype=torch.float32)  # reused: a fresh 2 MB array per iteration costs page faults
+    key = d2.view(torch.int32)
     for _ in range(max(1, int(max_iterations))):
-        # argmin_c |x - c|^2 = argmin_c (|c|^2 - 2 x.c): one (R, D) x (D, K) product instead of D broadcast
-        # passes over the (R, K) matrix (float64 on centred points: no cancellation worth a wrong centre)
-        np.matmul(x, -2.0 * cf.T, out=score)
-        score += (cf * cf).sum(axis=1)
-        score.argmin(axis=1, out=new)
+        # |x - c|^2 = |c|^2 - 2 x.c + |x|^2: one (K, D + 1) x (D + 1, R) product
+        ca = torch.from_numpy(np.concatenate([-2.0 * cf, (cf * cf).sum(axis=1, keepdims=True)], axis=1)
+                              .astype(np.float32))
+        torch.matmul(ca, xt, out=d2)  # (K, R)
+        d2 += x_sq
+        if packed:
+            d2.clamp_(min=0.0)
+            key &= keep_bits
+            key |= centre_id
+            new = (key.amin(dim=0) & ((1 << bits) - 1)).numpy().astype(np.int64)
+        else:
+            new = d2.argmin(dim=0).numpy()
         if np.array_equal(new, assign):
             break
-        assign, new = new, assign
+        assign = new
         counts = np.bincount(assign, minlength=k)
         nonempty = counts > 0
-        for d, col in enumerate(cols):
+        for dim, col in enumerate(cols):
             sums = np.bincount(assign, weights=col, minlength=k)
-            cf[nonempty, d] = sums[nonempty] / counts[nonempty]
+            cf[nonempty, dim] = sums[nonempty] / counts[nonempty]
         empty = np.flatnonzero(~nonempty)
         if len(empty):  # re-seed empty clusters with the worst-fitted points
-            err = score[rows, assign] + xn
-            far = np.argsort(-err)[: len(empty)]
+            err = ((x - cf[assign]) ** 2).sum(axis=1)
+            far = np.argsort(-err, kind="stable")[: len(empty)]
             cf[empty[: len(far)]] = x[far]
     return assign
 
@@ -109,7 +136,7 @@ class KMeansClusterer(Clusterer):
         self._calls += 1
         if not len(residual):
             return Clusters.none()
-        x = np.asarray(points, np.float64)[residual][:, FEATURES[self.features]]
+        x = np.asarray(points)[residual][:, FEATURES[self.features]].astype(np.float64)  # residual rows only
         assign = kmeans(x, self.num_clusters, rng, self.max_iterations)
         used, ids = np.unique(assign, return_inverse=True)
         return Clusters(point_index=residual, cluster_id=ids.astype(np.int64), num_clusters=len(used))
