@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 from typing import Dict, Iterator, Optional, Sequence, Tuple
 
 import numpy as np
+import torch
 
 from labelprop.errors import DataError
 
@@ -76,6 +77,49 @@ def take_rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
     """``a[index]`` for a 2-D array ``(N, k)`` -> ``(n, k)``, through :func:`row_view`."""
     a = np.ascontiguousarray(a)
     return row_view(a)[index].view(a.dtype).reshape(-1, a.shape[1])
+
+
+TORCH_SORT_MIN = 32768
+"""Arrays at least this long are sorted by torch (:func:`sort_stable`)."""
+
+
+def sort_stable(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """``(sorted (n,), order (n,) int64)`` of a 1-D numeric array: a stable sort (equal values keep
+    their order) with the permutation that applies it.
+
+    Long arrays go through ``torch.sort(stable=True)`` on the CPU (zero-copy both ways): for the
+    int64 voxel keys of a scan (~120k) it is 3-6x faster than numpy's stable argsort plus the
+    gather of the sorted values, and it uses the process's intra-op threads."""
+    v = np.ascontiguousarray(values)
+    if v.ndim != 1 or len(v) < TORCH_SORT_MIN or v.dtype not in (np.int64, np.int32, np.float32, np.float64):
+        order = np.argsort(v, kind="stable")
+        return v[order], order
+    ordered, order = torch.sort(torch.from_numpy(v), stable=True)
+    return ordered.numpy(), order.numpy()
+
+
+def argsort_stable(values: np.ndarray) -> np.ndarray:
+    """``(n,)`` int64 stable argsort of a 1-D numeric array (see :func:`sort_stable`)."""
+    return sort_stable(values)[1]
+
+
+def unique_first_inverse(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.unique(values, return_index=True, return_inverse=True)`` for a 1-D array, through
+    :func:`sort_stable`: ``(unique (u,), first (u,) int64 position of each value's first
+    occurrence, inverse (n,) int64)``."""
+    ordered, order = sort_stable(values)
+    head = run_starts(ordered)
+    inverse = np.empty(len(ordered), np.int64)
+    flags = np.zeros(len(ordered), np.int64)
+    flags[head] = 1
+    inverse[order] = np.cumsum(flags) - 1
+    return ordered[head], order[head], inverse
+
+
+def unique_sorted(values: np.ndarray) -> np.ndarray:
+    """``np.unique(values)`` for a 1-D array, through :func:`sort_stable`."""
+    ordered = sort_stable(values)[0]
+    return ordered[run_starts(ordered)]
 
 
 def run_starts(sorted_values: np.ndarray) -> np.ndarray:
@@ -224,8 +268,8 @@ class KeyTable:
             return memo
         rows = np.flatnonzero(np.isfinite(pts).all(axis=1))
         keys = self.layout.keys(voxel_coords(take_rows(pts, rows), grid))
-        order = np.argsort(keys, kind="stable")  # stable: a voxel's rows stay ascending
-        keys, rows = keys[order], rows[order]
+        keys, order = sort_stable(keys)  # stable: a voxel's rows stay ascending
+        rows = rows[order]
         pos, hit = self.locate(keys)
         arrays = (pts.copy(), rows, keys, pos, hit)
         for a in arrays:  # shared by the stages of a frame: nobody may change it under the others
@@ -252,9 +296,8 @@ class KeyTable:
 
     def build(self, coords: np.ndarray, slots: np.ndarray) -> None:
         """Replace the table by ``(N, 3)`` grid coords (unique voxels) and their ``(N,)`` slots."""
-        keys = self.layout.keys(coords)
-        order = np.argsort(keys, kind="stable")
-        self.keys, self.slots = keys[order], np.asarray(slots, np.int64)[order]
+        keys, order = sort_stable(self.layout.keys(coords))
+        self.keys, self.slots = keys, np.asarray(slots, np.int64)[order]
 
     def locate(self, keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """``(pos (n,) int64, hit (n,) bool)``: each key's ``searchsorted`` position (where a new key
@@ -273,9 +316,8 @@ class KeyTable:
         """Add entries for voxels not yet in the table (``(n, 3)`` coords, ``(n,)`` slots)."""
         if not len(coords):
             return
-        keys = self.layout.keys(coords)
-        order = np.argsort(keys, kind="stable")
-        self.insert_sorted(keys[order], np.asarray(slots, np.int64)[order])
+        keys, order = sort_stable(self.layout.keys(coords))
+        self.insert_sorted(keys, np.asarray(slots, np.int64)[order])
 
     def insert_sorted(self, keys: np.ndarray, slots: np.ndarray, pos: Optional[np.ndarray] = None) -> None:
         """:meth:`insert` for ``(n,)`` sorted new keys of this layout; ``pos`` is
@@ -486,9 +528,10 @@ class VoxelIndex:
 
     def reassign(self, coords_fn, slots: np.ndarray, known: Optional[KeyTable] = None,
                  keys: Optional[np.ndarray] = None) -> None:
-        """Point existing voxels at new ``slots``: in ``known`` found by their ``keys``, in the
-        others by the coordinates ``coords_fn()`` returns."""
-        if known is not None:
+        """Point existing voxels at new ``slots``: in ``known`` found by their ``keys`` (``None``: the
+        owner has already re-pointed ``known``'s entries), in the others by the coordinates
+        ``coords_fn()`` returns."""
+        if known is not None and keys is not None:
             known.reassign_keys(keys, slots)
         others = self._others(known)
         if others and len(slots):
@@ -695,8 +738,8 @@ class LabelBoxes:
         pos, lab, cell_of = pos[keep], lab[keep], cell_of[keep]
         width = int(lab.max()) + 1 if len(lab) else 1
         mkey = cell_of * width + lab
-        order = np.argsort(mkey, kind="stable")
-        mkey, pos = mkey[order], pos[order]
+        mkey, order = sort_stable(mkey)
+        pos = pos[order]
         runs = run_starts(mkey)
         m_cell = mkey[runs] // width
         per_cell += np.bincount(m_cell, minlength=u)
@@ -813,8 +856,7 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float,
         order, sk = np.arange(n, dtype=np.int64), np.asarray(sorted_keys, np.int64)
     else:
         qkeys = layout.keys(voxel_coords(q, grid))  # voxel keys, which sort by cell first
-        order = np.argsort(qkeys, kind="stable")
-        sk = qkeys[order]
+        sk, order = sort_stable(qkeys)
     base = sk >> sum(layout.sub_bits)  # cell keys
     starts = run_starts(base)
     base = base[starts]

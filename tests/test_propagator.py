@@ -353,3 +353,24 @@ def test_key_table_lookup_is_exact_and_shared_until_the_table_changes():
     assert (again.pos != look.pos).mean() > 0.9
     moved = scan + np.float32(0.01)
     assert table.lookup(moved, grid) is not again  # other points: computed again
+
+
+def test_sort_helpers_match_numpy_on_both_paths():
+    """sort_stable / unique helpers agree with numpy's stable argsort and np.unique, below and above
+    the size where torch sorts (ties keep their order: a voxel's rows stay ascending)."""
+    from labelprop.geometry import TORCH_SORT_MIN, argsort_stable, sort_stable, unique_first_inverse, unique_sorted
+
+    rng = np.random.default_rng(5)
+    for n in (0, 7, TORCH_SORT_MIN - 1, TORCH_SORT_MIN + 1000):
+        for values in (rng.integers(-50, 50, n), rng.integers(0, 1 << 60, n), rng.random(n).astype(np.float32)):
+            ref = np.argsort(values, kind="stable")
+            ordered, order = sort_stable(values)
+            np.testing.assert_array_equal(order, ref)
+            np.testing.assert_array_equal(ordered, values[ref])
+            np.testing.assert_array_equal(argsort_stable(values), ref)
+            u, first, inv = unique_first_inverse(values)
+            ru, rfirst, rinv = np.unique(values, return_index=True, return_inverse=True)
+            np.testing.assert_array_equal(u, ru)
+            np.testing.assert_array_equal(first, rfirst)
+            np.testing.assert_array_equal(inv, rinv.reshape(-1))
+            np.testing.assert_array_equal(unique_sorted(values), ru)

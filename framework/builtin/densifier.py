@@ -23,7 +23,8 @@ import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellLayout, KeyTable, VoxelIndex, expand_ranges, floor_divide_rows, pack_keys, take_rows, voxel_coords,
+    CellLayout, KeyTable, VoxelIndex, argsort_stable, expand_ranges, floor_divide_rows, pack_keys, take_rows,
+    unique_first_inverse, unique_sorted, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Densifier
@@ -48,17 +49,17 @@ def selected_voxels(cells: np.ndarray, sub: np.ndarray, cluster: np.ndarray) -> 
     """
     if not len(cells):
         return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
-    # one int64 key per (cluster, voxel, sub-voxel), so that np.unique sorts 1-D keys (np.unique(axis=0)
-    # sorts rows, ~5x slower); C-order keys sort like the rows (cluster, x, y, z) would
+    # one int64 key per (cluster, voxel, sub-voxel), so that one 1-D sort finds the distinct ones
+    # (np.unique(axis=0) sorts rows, ~5x slower); C-order keys sort like the rows (cluster, x, y, z) would
     lo = cells.min(axis=0) - 1  # room for the -1 / +1 neighbours
     dims = (int(cluster.max()) + 1,) + tuple(int(v) for v in cells.max(axis=0) - lo + 2)
     c = (cells - lo).T
-    occ = np.unique(np.ravel_multi_index((cluster, c[0], c[1], c[2], sub @ np.array([9, 3, 1])), dims + (27,)))
+    occ = unique_sorted(np.ravel_multi_index((cluster, c[0], c[1], c[2], sub @ np.array([9, 3, 1])), dims + (27,)))
     cid, vx, vy, vz, sv = np.unravel_index(occ, dims + (27,))
     s = np.column_stack([sv // 9, (sv // 3) % 3, sv % 3])
     offsets = _BITS[None, :, :] * (s[:, None, :] - 1)  # (U, 8, 3)
     nb = (np.column_stack([vx, vy, vz])[:, None, :] + offsets).reshape(-1, 3)
-    sel = np.unique(np.ravel_multi_index((np.repeat(cid, 8), nb[:, 0], nb[:, 1], nb[:, 2]), dims))
+    sel = unique_sorted(np.ravel_multi_index((np.repeat(cid, 8), nb[:, 0], nb[:, 1], nb[:, 2]), dims))
     sid, sx, sy, sz = np.unravel_index(sel, dims)
     return sid.astype(np.int64), np.column_stack([sx, sy, sz]).astype(np.int64) + lo
 
@@ -144,20 +145,20 @@ class SubvoxelDensifier(Densifier):
 
         # the distinct selected voxels (clusters share neighbour voxels): each is looked up once
         sel_keys = pack_keys(sel_cells)
-        uniq, first, inv = np.unique(sel_keys, return_index=True, return_inverse=True)
+        uniq, first, inv = unique_first_inverse(sel_keys)
         # current points
         if self.context_current:
             finite = np.flatnonzero(np.isfinite(points).all(axis=1))
             ck = pack_keys(self._voxelise(take_rows(points, finite), index, with_sub=False)[0])
             pos = np.minimum(np.searchsorted(uniq, ck), len(uniq) - 1)
             hit = np.flatnonzero(uniq[pos] == ck)
-            grouped = hit[np.argsort(pos[hit], kind="stable")]  # ascending rows inside each voxel
+            grouped = hit[argsort_stable(pos[hit])]  # ascending rows inside each voxel
             n_u = np.bincount(pos[hit], minlength=len(uniq))
             cnt = n_u[inv]
             cur_rows = finite[grouped[expand_ranges((np.cumsum(n_u) - n_u)[inv], cnt)]]
             cur_set = np.repeat(set_of_sel, cnt)
         else:
-            o = np.argsort(clusters.cluster_id, kind="stable")
+            o = argsort_stable(clusters.cluster_id)
             cur_rows, cur_set = pidx[o], clusters.cluster_id[o]
         # reference points
         rows_u, rcnt_u = self._reference_rows(reference, sel_cells[first])

@@ -18,7 +18,7 @@ from typing import Tuple
 import numpy as np
 
 from labelprop.errors import ConfigError, DataError
-from labelprop.geometry import expand_ranges, run_starts, take_rows
+from labelprop.geometry import expand_ranges, run_starts, sort_stable, take_rows
 from labelprop.registry import register
 from labelprop.stages import Fuser
 from labelprop.types import FusedLabels, PointSetBatch, Propagation, SegmentationScores
@@ -34,8 +34,7 @@ def max_scores_per_point(
     """
     if len(index) == 0:
         return np.zeros(0, np.int64), np.zeros((0, scores.shape[1] if scores.ndim == 2 else 0), np.float32)
-    order = np.argsort(index, kind="stable")
-    sorted_index = index[order]
+    sorted_index, order = sort_stable(index)
     starts = run_starts(sorted_index)
     size = np.diff(np.r_[starts, len(index)])
     # most points lie in one set: copy their rows, reduce only the points covered several times
