@@ -222,23 +222,25 @@ class VoxelWindowAccumulator(Accumulator):
         if not len(dead):
             return
         tab = self._primary
-        dead_row = np.zeros(m, bool)
-        dead_row[dead] = True
-        self.index.remove(lambda: voxel_coords(self._xyz[dead], self.grid_size), known=tab,
-                          pos=np.flatnonzero(dead_row[tab.slots]))
         e = len(dead)
         new_m = m - e
         tail_dead = np.zeros(e, bool)
         tail_dead[dead[dead >= new_m] - new_m] = True
         movers = np.arange(new_m, m)[~tail_dead]
         holes = dead[dead < new_m]
+        # each row's position in the primary table (one scatter): the movers' entries are re-pointed at
+        # their holes and the dead rows' entries deleted without searching the table for their keys
+        table_pos = np.empty(m, np.int64)
+        table_pos[tab.slots] = np.arange(len(tab.slots), dtype=np.int64)
+        tab.slots[table_pos[movers]] = holes  # before the deletion shifts the positions
+        # the other tables (a stage asked for another cell size) by coordinates, read before the rows move
+        self.index.remove(lambda: voxel_coords(self._xyz[dead], self.grid_size), known=tab, pos=table_pos[dead])
         if len(holes):
             for name in self._ROW_ARRAYS:
                 arr = getattr(self, name)
                 arr = row_view(arr) if arr.ndim == 2 else arr
                 arr[holes] = arr[movers]
-            self.index.reassign(lambda: voxel_coords(self._xyz[holes], self.grid_size), holes, known=tab,
-                                keys=self._keys[holes])
+            self.index.reassign(lambda: voxel_coords(self._xyz[holes], self.grid_size), holes, known=tab)
         self._m = new_m
 
 
