@@ -138,5 +138,7 @@ class KMeansClusterer(Clusterer):
             return Clusters.none()
         x = np.asarray(points)[residual][:, FEATURES[self.features]].astype(np.float64)  # residual rows only
         assign = kmeans(x, self.num_clusters, rng, self.max_iterations)
-        used, ids = np.unique(assign, return_inverse=True)
-        return Clusters(point_index=residual, cluster_id=ids.astype(np.int64), num_clusters=len(used))
+        # compact ids 0..u-1 in the order of the centres (a bincount, not a sort of the assignments)
+        used = np.bincount(assign, minlength=self.num_clusters) > 0
+        ids = (np.cumsum(used) - 1)[assign]
+        return Clusters(point_index=residual, cluster_id=ids.astype(np.int64), num_clusters=int(used.sum()))
