@@ -327,9 +327,19 @@ class KeyTable:
             return
         if pos is None:
             pos = np.searchsorted(self.keys, keys)
-        # keys are unique and sorted, so np.insert keeps the new ones in order before each position
-        self.keys = np.insert(self.keys, pos, keys)
-        self.slots = np.insert(self.slots, pos, slots)
+        # keys are unique and sorted: new key i lands at pos[i] + i, the old entries fill the other
+        # places in order (np.insert's rule, with one mask for both arrays instead of one per call)
+        m = len(self.keys)
+        dest = np.asarray(pos, np.int64) + np.arange(n, dtype=np.int64)
+        old = np.ones(m + n, bool)
+        old[dest] = False
+        merged_keys = np.empty(m + n, np.int64)
+        merged_keys[dest] = keys
+        merged_keys[old] = self.keys
+        merged_slots = np.empty(m + n, np.int64)
+        merged_slots[dest] = slots
+        merged_slots[old] = self.slots
+        self.keys, self.slots = merged_keys, merged_slots
 
     def remove(self, coords: np.ndarray) -> None:
         """Delete the entries of ``(n, 3)`` voxels (absent ones are ignored)."""
