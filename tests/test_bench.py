@@ -29,6 +29,10 @@ def test_bench_writes_every_suite(tmp_path):
     assert {"lookup", "reference", "plan", "pass1", "pass2"} <= set(steps)
     assert 0 < sum(steps.values()) <= geo["ms_per_frame_median"]["propagator"] * 1.05 + 0.5
     assert "propagator steps (ms): lookup" in out
+    # the whole frame's wall and CPU time (all threads): spinning helper threads show as extra CPU
+    assert geo["frame_wall_ms_median"] >= geo["geometric_total_ms_median"] * 0.95
+    assert geo["frame_process_cpu_ms_median"] > 0
+    assert f"whole frame: {geo['frame_wall_ms_median']:.1f} ms wall" in out
 
 
 def test_unknown_suite_is_one_line(tmp_path):

@@ -220,12 +220,21 @@ def run(
     measured = 0
     from tqdm import tqdm
 
+    frame_wall: List[float] = []
+    frame_cpu: List[float] = []
     for i, scan in enumerate(tqdm(scans, total=frames, desc="geometric bench", unit="frame", disable=None)):
         ref = pipe.accumulator.reference()
+        cpu0, wall0 = time.process_time(), time.perf_counter()
         res = pipe.process(scan)
+        cpu1, wall1 = time.process_time(), time.perf_counter()
         if i < warm:
             continue
         measured += 1
+        # CPU time of all the process's threads against the wall time of the same frame: more CPU than
+        # the stages' own threads can use means helper threads spin (numpy's OpenBLAS did, see
+        # docs/performance.md)
+        frame_cpu.append(cpu1 - cpu0)
+        frame_wall.append(wall1 - wall0)
         secs = res.seconds
         for k in GEOMETRIC:
             per_stage[k].append(secs.get(k, 0.0))
@@ -296,6 +305,8 @@ def run(
         "ms_per_frame_median": {k: _median_ms(v) for k, v in per_stage.items()},
         "geometric_total_ms_median": _median_ms(totals),
         "propagator_steps_ms_median": {k: _median_ms(v) for k, v in prop_steps.items()},
+        "frame_wall_ms_median": _median_ms(frame_wall),
+        "frame_process_cpu_ms_median": _median_ms(frame_cpu),
         "peak_rss_mb": peak_rss_mb,
         "baselines": {
             "propagation_ours_ms": _median_ms(ours_prop),
@@ -332,6 +343,9 @@ def summary(figures: Dict[str, object]) -> str:
     steps = figures.get("propagator_steps_ms_median") or {}
     if steps:
         lines.append("  propagator steps (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in steps.items()))
+    if figures.get("frame_wall_ms_median", 0) > 0:
+        cpu, wall = figures["frame_process_cpu_ms_median"], figures["frame_wall_ms_median"]
+        lines.append(f"  whole frame: {wall:.1f} ms wall, {cpu:.1f} ms CPU over all threads ({cpu / wall:.2f} cores busy)")
     base = figures["baselines"]
     if base.get("propagation_speedup"):
         lines.append(f"  propagation vs cKDTree: {base['propagation_speedup']:.1f}x "
