@@ -85,3 +85,21 @@ def test_config_errors():
         KMeansClusterer(features="xyzi")
     with pytest.raises(ConfigError):
         KMeansClusterer(num_clusters=0)
+
+
+@pytest.mark.parametrize("k", [20, 300])
+def test_converged_kmeans_is_a_lloyd_fixed_point(k):
+    """When the iterations converge, every point's nearest cluster mean (float64) is its own cluster's:
+    the float32 packed-key assignment (k <= 256) and the argmin one (more centres) both hold it."""
+    from labelprop.builtin.clusterer import kmeans
+
+    rng = np.random.default_rng(8)
+    centres = rng.uniform(-60, 60, (k, 3))
+    x = np.concatenate([rng.normal(c, 0.5, (12, 3)) for c in centres]) + np.array([300.0, -200.0, 5.0])
+    assign = kmeans(x, k, np.random.default_rng(0), max_iterations=200)
+    ids = np.unique(assign)
+    means = np.stack([x[assign == j].mean(axis=0) for j in ids])
+    d2 = ((x[:, None, :] - means[None]) ** 2).sum(axis=-1)
+    nearest = ids[d2.argmin(axis=1)]
+    # a tie within float32 rounding could go either way; with these distances there is none
+    np.testing.assert_array_equal(nearest, assign)
