@@ -122,6 +122,16 @@ def unique_sorted(values: np.ndarray) -> np.ndarray:
     return ordered[run_starts(ordered)]
 
 
+def finite_rows(points: np.ndarray) -> Tuple[np.ndarray, bool]:
+    """``(rows (n,) int64, all_finite)``: the rows of ``points`` ``(N, 3)`` with three finite
+    coordinates. Scans are almost always all finite: one flat test then replaces the per-row
+    reduction, and callers can use the points as they are (no compacted copy)."""
+    pts = np.asarray(points).reshape(-1, 3)
+    if np.isfinite(pts).all():
+        return np.arange(len(pts), dtype=np.int64), True
+    return np.flatnonzero(np.isfinite(pts).all(axis=1)), False
+
+
 def run_starts(sorted_values: np.ndarray) -> np.ndarray:
     """``(u,)`` int64 first position of each run of equal values in a sorted ``(n,)`` array."""
     head = np.empty(len(sorted_values), bool)
@@ -266,8 +276,8 @@ class KeyTable:
         memo = self._lookup
         if memo is not None and memo.grid == grid and np.array_equal(memo.points, pts, equal_nan=True):
             return memo
-        rows = np.flatnonzero(np.isfinite(pts).all(axis=1))
-        keys = self.layout.keys(voxel_coords(take_rows(pts, rows), grid))
+        rows, every = finite_rows(pts)
+        keys = self.layout.keys(voxel_coords(pts if every else take_rows(pts, rows), grid))
         keys, order = sort_stable(keys)  # stable: a voxel's rows stay ascending
         rows = rows[order]
         pos, hit = self.locate(keys)

@@ -23,8 +23,8 @@ import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellLayout, KeyTable, VoxelIndex, argsort_stable, expand_ranges, floor_divide_rows, pack_keys, take_rows,
-    unique_first_inverse, unique_sorted, voxel_coords,
+    CellLayout, KeyTable, VoxelIndex, argsort_stable, expand_ranges, finite_rows, floor_divide_rows, pack_keys,
+    take_rows, unique_first_inverse, unique_sorted, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Densifier
@@ -148,8 +148,8 @@ class SubvoxelDensifier(Densifier):
         uniq, first, inv = unique_first_inverse(sel_keys)
         # current points
         if self.context_current:
-            finite = np.flatnonzero(np.isfinite(points).all(axis=1))
-            ck = pack_keys(self._voxelise(take_rows(points, finite), index, with_sub=False)[0])
+            finite, every = finite_rows(points)
+            ck = pack_keys(self._voxelise(points if every else take_rows(points, finite), index, with_sub=False)[0])
             pos = np.minimum(np.searchsorted(uniq, ck), len(uniq) - 1)
             hit = np.flatnonzero(uniq[pos] == ck)
             grouped = hit[argsort_stable(pos[hit])]  # ascending rows inside each voxel
