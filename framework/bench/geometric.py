@@ -345,7 +345,8 @@ def summary(figures: Dict[str, object]) -> str:
         lines.append("  propagator steps (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in steps.items()))
     if figures.get("frame_wall_ms_median", 0) > 0:
         cpu, wall = figures["frame_process_cpu_ms_median"], figures["frame_wall_ms_median"]
-        lines.append(f"  whole frame: {wall:.1f} ms wall, {cpu:.1f} ms CPU over all threads ({cpu / wall:.2f} cores busy)")
+        lines.append(f"  whole frame: {wall:.1f} ms wall, {cpu:.1f} ms CPU over all threads "
+                     f"({cpu / wall:.2f} cores busy)")
     base = figures["baselines"]
     if base.get("propagation_speedup"):
         lines.append(f"  propagation vs cKDTree: {base['propagation_speedup']:.1f}x "
