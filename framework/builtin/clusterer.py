@@ -2,9 +2,10 @@
 
 k-means++ initialisation (a loop over the K_c centres, vectorised over points),
 then Lloyd iterations (torch: one float32 matrix product and a packed-key min per
-iteration) until the assignment stops changing or ``max_iterations``. Empty clusters are re-seeded with the
-point farthest from its centre. Fewer residual points than K_c gives at most
-one cluster per distinct point; no residual point gives ``Clusters.none()``.
+iteration) until the assignment stops changing or ``max_iterations``. Empty
+clusters are re-seeded with the point farthest from its centre. Fewer residual
+points than K_c gives at most one cluster per distinct point; no residual point
+gives ``Clusters.none()``.
 """
 
 from __future__ import annotations
