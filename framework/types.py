@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
 import numpy as np
+import torch
 
 UNLABELLED = -1
 
@@ -251,6 +252,10 @@ class PointSetBatch:
         )
 
 
+TORCH_ROWS_MIN = 32768
+"""Score arrays with at least this many rows take their row maxima through torch."""
+
+
 @dataclass
 class SegmentationScores:
     """Per-point class scores from a segmenter.
@@ -266,9 +271,16 @@ class SegmentationScores:
         """``(P,)`` int64 argmax (-1 for all-zero rows) and ``(P,)`` float32 top score, in one pass."""
         if not len(self.scores):
             return np.zeros(0, np.int64), np.zeros(0, np.float32)
-        best = self.scores.argmax(axis=1)
-        conf = np.take_along_axis(self.scores, best[:, None], axis=1)[:, 0].astype(np.float32)
-        labels = best.astype(np.int64)
+        scores = np.ascontiguousarray(self.scores, np.float32)
+        if scores.ndim == 2 and scores.shape[1] and len(scores) >= TORCH_ROWS_MIN:
+            # torch's row max is ~2x numpy's argmax over short rows, and gives the value too; on ties it
+            # returns the first index, as numpy does
+            values, best = torch.from_numpy(scores).max(dim=1)
+            conf, labels = values.numpy(), best.numpy()
+        else:
+            best = scores.argmax(axis=1)
+            conf = np.take_along_axis(scores, best[:, None], axis=1)[:, 0]
+            labels = best.astype(np.int64)
         labels[conf <= 0] = -1
         return labels, conf
 

@@ -58,6 +58,11 @@ def test_per_class_maximum_and_empty_batch():
     covered, fused = max_scores_per_point(3, np.array([2, 0, 2]), np.float32([[0.1, 0.5], [0.3, 0.3], [0.4, 0.2]]))
     assert covered.tolist() == [0, 2]
     np.testing.assert_allclose(fused, [[0.3, 0.3], [0.4, 0.5]])
+    # the same entries given as rows of a larger score array (the fuser passes the scan rows of a batch)
+    big = np.float32([[9, 9], [0.1, 0.5], [9, 9], [0.3, 0.3], [0.4, 0.2]])
+    covered2, fused2 = max_scores_per_point(3, np.array([2, 0, 2]), big, rows=np.array([1, 3, 4]))
+    assert covered2.tolist() == [0, 2]
+    np.testing.assert_array_equal(fused2, fused)
     empty = batch_of([], np.zeros(0, np.int64))
     out = NetworkOverrideFuser().fuse(5, PROP, empty, SegmentationScores(np.zeros((0, 4), np.float32)))
     assert out.labels.tolist() == [2, 3, -1, -1, -1] and out.source.tolist() == [1, 1, 0, 0, 0]
@@ -68,3 +73,34 @@ def test_errors():
         NetworkOverrideFuser(rule="vote")
     with pytest.raises(DataError):
         NetworkOverrideFuser().fuse(5, PROP, BATCH, SegmentationScores(np.zeros((2, 4), np.float32)))
+
+
+def test_labels_and_confidences_match_numpy_on_both_paths():
+    """Row argmax and top score, -1 for all-zero rows, first index on ties: the same below and above
+    the size where torch computes them."""
+    from labelprop.types import TORCH_ROWS_MIN, SegmentationScores
+
+    rng = np.random.default_rng(4)
+    for n in (5, TORCH_ROWS_MIN + 7):
+        s = rng.random((n, 19)).astype(np.float32)
+        s[::7] = 0.0  # no prediction
+        s[1::7, 3] = s[1::7, 11] = 2.0  # ties: the first index wins
+        labels, conf = SegmentationScores(s).labels_and_confidences()
+        expected = s.argmax(axis=1)
+        expected[s.max(axis=1) <= 0] = -1
+        np.testing.assert_array_equal(labels, expected)
+        np.testing.assert_array_equal(conf, s.max(axis=1))
+        assert labels.dtype == np.int64 and conf.dtype == np.float32
+        assert (labels[1::7] == 3).all() and (labels[::7] == -1).all()
+
+
+def test_per_class_maximum_over_many_covering_sets():
+    """Points covered by 1 to 6 sets get the per-class maximum of all their rows (brute force)."""
+    rng = np.random.default_rng(9)
+    index = np.concatenate([np.repeat(np.arange(40), rng.integers(1, 7, 40)), np.arange(40, 60)])
+    rng.shuffle(index)
+    scores = rng.random((len(index), 5)).astype(np.float32)
+    covered, fused = max_scores_per_point(60, index, scores)
+    assert covered.tolist() == list(range(60))
+    expected = np.stack([scores[index == p].max(axis=0) for p in range(60)])
+    np.testing.assert_array_equal(fused, expected)
