@@ -476,9 +476,26 @@ class CellDirectory:
         A cell without a non-negative label gets ``min = int64 max`` and ``max < 0``."""
         if not len(self.cell_keys):
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        labels = np.asarray(labels, np.int64)
         first = self.starts[:-1]
         big = np.iinfo(np.int64).max
-        return np.minimum.reduceat(np.where(labels >= 0, labels, big), first), np.maximum.reduceat(labels, first)
+        # most cells hold one label value: their range is their first entry's. Only the cells where
+        # the value changes between neighbouring entries are reduced, over their own entries (a
+        # reduceat over all cells costs ~25 ns per cell; this, ~3 passes over the labels)
+        head = labels[first]
+        lmax = head.copy()
+        lmin = np.where(head >= 0, head, big)
+        change = np.flatnonzero(labels[1:] != labels[:-1]) + 1  # entries unlike the previous one
+        cell_of = np.searchsorted(self.starts, change, side="right") - 1
+        mixed = cell_of[change != self.starts[cell_of]]  # changes inside a cell, ascending cells
+        if len(mixed):
+            mixed = mixed[run_starts(mixed)]
+            count = self.starts[mixed + 1] - self.starts[mixed]
+            sub = np.take(labels, expand_ranges(self.starts[mixed], count))
+            seg = np.r_[0, np.cumsum(count)[:-1]]
+            lmax[mixed] = np.maximum.reduceat(sub, seg)
+            lmin[mixed] = np.minimum.reduceat(np.where(sub >= 0, sub, big), seg)
+        return lmin, lmax
 
 
 class VoxelIndex:

@@ -374,3 +374,25 @@ def test_sort_helpers_match_numpy_on_both_paths():
             np.testing.assert_array_equal(first, rfirst)
             np.testing.assert_array_equal(inv, rinv.reshape(-1))
             np.testing.assert_array_equal(unique_sorted(values), ru)
+
+
+def test_cell_label_range_equals_a_reduction_per_cell():
+    """CellDirectory.label_range: per cell the smallest non-negative and the largest label (int64 max
+    and -1 for a cell without a label), on uniform, mixed and unlabelled cells."""
+    from labelprop.geometry import CellDirectory
+
+    rng = np.random.default_rng(12)
+    counts = rng.integers(1, 30, 400)
+    starts = np.r_[0, np.cumsum(counts)]
+    labels = np.repeat(rng.integers(-1, 6, 400), counts)  # uniform cells (some all -1)
+    mixed = rng.random(len(labels)) < 0.05
+    labels[mixed] = rng.integers(-1, 6, int(mixed.sum()))  # and changes inside some cells
+    directory = CellDirectory(np.arange(400, dtype=np.int64), starts.astype(np.int64))
+    lmin, lmax = directory.label_range(labels)
+    big = np.iinfo(np.int64).max
+    for c in range(400):
+        lab = labels[starts[c]:starts[c + 1]]
+        valid = lab[lab >= 0]
+        assert lmax[c] == lab.max()
+        assert lmin[c] == (valid.min() if len(valid) else big)
+    assert ((lmin != lmax) & (lmax >= 0)).sum() > 20  # the test sees mixed cells
