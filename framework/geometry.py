@@ -676,19 +676,23 @@ class CellPlan:
         (``cell_range``: that per-cell reduction, :meth:`CellDirectory.label_range`, if at hand)."""
         if cell_range is None:
             cell_range = table.directory().label_range(np.asarray(labels, np.int64))
-        cell_min, cell_max = cell_range
+        cell_min, cell_max = np.asarray(cell_range[0], np.int64), np.asarray(cell_range[1], np.int64)
         big = np.iinfo(np.int64).max
-        nonempty = self.col_ncell > 0
-        c0 = np.where(nonempty, self.col_cell, 0)
-        c1 = np.where(nonempty, self.col_cell + self.col_ncell - 1, 0)  # c1 - c0 <= 2
-        cm = np.minimum(c0 + 1, c1)
-        if len(cell_min):
-            col_max = np.maximum(np.maximum(cell_max[c0], cell_max[cm]), cell_max[c1])
-            col_min = np.minimum(np.minimum(cell_min[c0], cell_min[cm]), cell_min[c1])
-        else:
-            col_max = col_min = np.zeros_like(c0)
-        g_max = np.where(nonempty, col_max, -1).max(axis=1, initial=-1)
-        g_min = np.where(nonempty, col_min, big).min(axis=1, initial=big)
+        u = len(cell_min)
+        # a column is 0 to 3 consecutive directory cells from col_cell: per cell, the range over the
+        # windows of 0, 1, 2 and 3 cells starting there, computed once over the directory, so that each
+        # of the g x 9 columns reads one value instead of three (and needs no emptiness mask)
+        win_max = np.full((4, u + 2), -1, np.int64)
+        win_min = np.full((4, u + 2), big, np.int64)
+        win_max[1, :u], win_min[1, :u] = cell_max, cell_min
+        for n in (2, 3):
+            win_max[n, :u] = win_max[n - 1, :u]
+            np.maximum(win_max[n, :u], win_max[1, n - 1:u + n - 1], out=win_max[n, :u])
+            win_min[n, :u] = win_min[n - 1, :u]
+            np.minimum(win_min[n, :u], win_min[1, n - 1:u + n - 1], out=win_min[n, :u])
+        flat = np.minimum(self.col_cell, u + 1) + self.col_ncell * (u + 2)  # (g, 9)
+        g_max = np.take(win_max, flat).max(axis=1, initial=-1)
+        g_min = np.take(win_min, flat).min(axis=1, initial=big)
         return replace(self, label_min=g_min, label_max=g_max)
 
     def own_cells(self, table: KeyTable) -> "CellPlan":
