@@ -185,12 +185,14 @@ class SubvoxelDensifier(Densifier):
         scan_index = interleave(cur_rows, np.full(n_r, -1, np.int64))
         reference_index = interleave(np.full(n_c, -1, np.int64), ref_rows)
         is_current = interleave(np.ones(n_c, bool), np.zeros(n_r, bool))
-        cur_labels = scan.labels[cur_rows].astype(np.int64) if scan.labels is not None else np.full(n_c, -1, np.int64)
-        labels = interleave(cur_labels, reference.labels[ref_rows].astype(np.int64))
+        cur_labels = (scan.labels[cur_rows].astype(np.int64, copy=False) if scan.labels is not None
+                      else np.full(n_c, -1, np.int64))
+        labels = interleave(cur_labels, reference.labels[ref_rows].astype(np.int64, copy=False))
         intensity = None
         if scan.intensity is not None and (reference.intensity is not None or not n_r):
             ref_int = reference.intensity[ref_rows] if n_r else np.zeros(0, np.float32)
-            intensity = interleave(scan.intensity[cur_rows].astype(np.float32), ref_int.astype(np.float32))
+            intensity = interleave(scan.intensity[cur_rows].astype(np.float32, copy=False),
+                                   ref_int.astype(np.float32, copy=False))
         keep = lengths > 0
         if not keep.all():  # cannot happen (a cluster holds its own points), kept for safety
             log.debug("densifier: %d empty sets dropped", (~keep).sum())
