@@ -220,7 +220,7 @@ def draw_text(img: np.ndarray, text: str, x: int, y: int, color: Sequence[int] =
 
 def bar_chart(groups: Sequence[str], series: Sequence[str], values: np.ndarray, colors: np.ndarray,
               title: str = "", y_label: str = "", y_max: Optional[float] = None, plot_height: int = 240,
-              bar_width: int = 22) -> np.ndarray:
+              bar_width: int = 22, lines: Sequence[Tuple[float, str]] = ()) -> np.ndarray:
     """A grouped bar chart as an ``(H, W, 3)`` uint8 image.
 
     Args:
@@ -228,6 +228,7 @@ def bar_chart(groups: Sequence[str], series: Sequence[str], values: np.ndarray, 
         series: ``S`` series names (e.g. methods), one bar per group each, in the legend.
         values: ``(S, G)`` float; NaN draws no bar.
         colors: ``(S, 3)`` uint8 bar colours.
+        lines: ``(value, label)`` horizontal reference lines (e.g. a goal), drawn in red.
     """
     values = np.asarray(values, np.float64).reshape(len(series), len(groups))
     top = y_max if y_max is not None else (np.nanmax(values) * 1.15 if np.isfinite(values).any() else 1.0)
@@ -268,6 +269,11 @@ def bar_chart(groups: Sequence[str], series: Sequence[str], values: np.ndarray, 
             img[y_base - h:y_base, xa:xa + bar_width - 3] = np.asarray(colors[i], np.uint8)
             draw_text(img, f"{v:.0f}", xa + (bar_width - 3) // 2, y_base - h - 9, (40, 40, 40), 1, "center")
         draw_text(img, name, x0 + n_s * bar_width // 2, y_base + 8, (0, 0, 0), 2, "center")
+    for value, label in lines:  # over the bars, labelled at the left end
+        if 0 <= value <= top:
+            y = int(round(y_base - value / top * plot_height))
+            img[y:y + 2, left:width - right] = (200, 30, 30)
+            draw_text(img, label, left + 4, y - 16, (200, 30, 30), 2)
     return img
 
 

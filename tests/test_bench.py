@@ -33,6 +33,12 @@ def test_bench_writes_every_suite(tmp_path):
     assert geo["frame_wall_ms_median"] >= geo["geometric_total_ms_median"] * 0.95
     assert geo["frame_process_cpu_ms_median"] > 0
     assert f"whole frame: {geo['frame_wall_ms_median']:.1f} ms wall" in out
+    # and the picture of what dominates, beside the figures
+    from labelprop.viz import read_png
+
+    picture = read_png(run / "geometric.png")
+    assert picture.ndim == 3 and picture.shape[2] == 3 and picture.shape[0] > 200
+    assert (picture != 255).any()  # not a blank image
 
 
 def test_unknown_suite_is_one_line(tmp_path):

@@ -103,3 +103,14 @@ def test_bar_chart_bar_heights_follow_the_values():
     # 10 and 40 of 40 over 200 px; 20 of 40; the NaN draws no bar; every bar is 19 px wide
     assert sorted(set(red[red > 0].tolist())) == [50, 200] and (red > 0).sum() == 2 * 19
     assert set(blue[blue > 0].tolist()) == {100} and (blue > 0).sum() == 19
+
+
+def test_bar_chart_reference_line_at_its_value():
+    colors = np.array([[0, 0, 200]], np.uint8)
+    img = bar_chart(["a", "b"], ["s"], np.array([[10.0, 30.0]]), colors, y_max=40.0, plot_height=200,
+                    lines=[(20.0, "goal")])
+    line_rgb = np.array([200, 30, 30], np.uint8)
+    rows = np.flatnonzero(np.all(img == line_rgb, axis=2).sum(axis=1) > img.shape[1] // 2)
+    axis = int(np.flatnonzero((img[:, 60] == 0).all(axis=1)).max())  # the x axis: the lowest black row at x=60
+    # a 2-px line halfway up the 200-px plot (20 of 40), drawn over the bars
+    assert len(rows) == 2 and axis - rows.max() in (99, 100, 101)

@@ -322,6 +322,10 @@ def run(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "geometric.json").write_text(json.dumps(figures, indent=2))
+    if measured:
+        from labelprop.viz import write_png
+
+        write_png(out / "geometric.png", chart(figures))
     log.info("geometric benchmark:\n%s", json.dumps(figures, indent=2))
     log.info("\n%s", summary(figures))
     return figures
@@ -329,6 +333,25 @@ def run(
 
 GOAL_MS = 100.0
 """The issue's goal for all geometric stages together (10 Hz on 2 CPU cores)."""
+
+
+def chart(figures: Dict[str, object]) -> np.ndarray:
+    """What dominates a frame, as an ``(H, W, 3)`` uint8 picture: the stages' median ms against the
+    goal, then the propagator's steps (written as ``geometric.png`` beside ``geometric.json``)."""
+    from labelprop.viz import bar_chart, stack_images
+
+    ms = dict(figures["ms_per_frame_median"])
+    total = float(figures["geometric_total_ms_median"])
+    stages = bar_chart(list(ms) + ["total"], ["median ms per frame"], np.array([list(ms.values()) + [total]]),
+                       np.array([[70, 110, 180]], np.uint8), y_max=max(total, GOAL_MS) * 1.15,
+                       title=f"geometric stages: {total:.0f} ms per frame", y_label="ms",
+                       lines=[(GOAL_MS, f"goal {GOAL_MS:.0f} ms")])
+    steps = figures.get("propagator_steps_ms_median") or {}
+    if not steps:
+        return stages
+    step_img = bar_chart(list(steps), ["median ms per frame"], np.array([list(steps.values())]),
+                         np.array([[200, 120, 60]], np.uint8), title="propagator steps", y_label="ms")
+    return stack_images([stages, step_img], gap=12)
 
 
 def summary(figures: Dict[str, object]) -> str:
