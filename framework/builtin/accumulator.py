@@ -184,12 +184,11 @@ class VoxelWindowAccumulator(Accumulator):
             # the finite points in voxel-key order with their table positions (computed by the propagator
             # for this frame when the table has not changed since); the first row of each voxel wins
             lookup = tab.lookup(points, self.grid_size)
-            in_range = keep[lookup.rows]
-            keys = lookup.keys[in_range]
+            sel = np.flatnonzero(keep[lookup.rows])  # positions in the lookup of the points in range
+            keys = lookup.keys[sel]
             first = run_starts(keys)
-            keys = keys[first]
-            rows = lookup.rows[in_range][first]
-            pos, old = lookup.pos[in_range][first], lookup.hit[in_range][first]
+            sel, keys = sel[first], keys[first]
+            rows, pos, old = lookup.rows[sel], lookup.pos[sel], lookup.hit[sel]
             lab = labels[rows]
             cf = np.nan_to_num(confidences[rows], nan=0.0, posinf=1.0, neginf=0.0).clip(0.0, 1.0)
             cf[lab < 0] = 0.0
