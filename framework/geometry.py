@@ -81,16 +81,26 @@ def take_rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
 
 TORCH_SORT_MIN = 32768
 """Arrays at least this long are sorted by torch (:func:`sort_stable`)."""
+SMALL_RANGE_MIN = 1024
+"""Integer arrays at least this long whose values span fewer than 2^16 are radix-sorted (:func:`sort_stable`)."""
 
 
 def sort_stable(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """``(sorted (n,), order (n,) int64)`` of a 1-D numeric array: a stable sort (equal values keep
     their order) with the permutation that applies it.
 
-    Long arrays go through ``torch.sort(stable=True)`` on the CPU (zero-copy both ways): for the
-    int64 voxel keys of a scan (~120k) it is 3-6x faster than numpy's stable argsort plus the
-    gather of the sorted values, and it uses the process's intra-op threads."""
+    Integer arrays of a small range (fewer than 2^16 distinct values from the smallest) are
+    radix-sorted as uint16 offsets. Other long arrays go through ``torch.sort(stable=True)`` on the
+    CPU (zero-copy both ways): for the int64 voxel keys of a scan (~120k) it is 3-6x faster than
+    numpy's stable argsort plus the gather of the sorted values, and it uses the process's intra-op
+    threads."""
     v = np.ascontiguousarray(values)
+    if v.ndim == 1 and len(v) >= SMALL_RANGE_MIN and v.dtype.kind in "iu":
+        lo, hi = int(v.min()), int(v.max())
+        if hi - lo < 1 << 16:  # small range (cluster ids, indices into a few thousand voxels): numpy's
+            # stable sort is a radix sort on 16-bit integers, 2-6x faster than the general sorts
+            order = np.argsort((v - lo).astype(np.uint16), kind="stable")
+            return v[order], order
     if v.ndim != 1 or len(v) < TORCH_SORT_MIN or v.dtype not in (np.int64, np.int32, np.float32, np.float64):
         order = np.argsort(v, kind="stable")
         return v[order], order
@@ -579,6 +589,47 @@ class VoxelIndex:
     @property
     def nbytes(self) -> int:
         return sum(t.nbytes for t in self.tables.values())
+
+
+DENSE_CELLS_MAX = 1 << 22
+"""Largest bounding box (in cells) that :func:`cell_slots` indexes with a dense array (16 MB of int32)."""
+
+
+def cell_slots(known: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Index of each of ``cells`` ``(n, 3)`` int64 in ``known`` ``(U, 3)`` int64 (distinct cells), or -1.
+
+    A few thousand known cells (the densifier's selected voxels) are looked up by a dense int32
+    array over their bounding box: one gather per query instead of a binary search (4x faster for a
+    scan). Boxes beyond :data:`DENSE_CELLS_MAX` cells fall back to a sorted search."""
+    cells = np.asarray(cells, np.int64).reshape(-1, 3)
+    known = np.asarray(known, np.int64).reshape(-1, 3)
+    out = np.full(len(cells), -1, np.int64)
+    if not len(known) or not len(cells):
+        return out
+    lo = known.min(axis=0)
+    dims = known.max(axis=0) - lo + 1
+    if int(np.prod(dims)) > DENSE_CELLS_MAX:
+        keys = pack_keys(known)
+        order = np.argsort(keys)
+        sk = keys[order]
+        want = pack_keys(cells)
+        at = np.minimum(np.searchsorted(sk, want), len(sk) - 1)
+        found = sk[at] == want
+        out[found] = order[at[found]]
+        return out
+    dense = np.full(int(np.prod(dims)), -1, np.int32)
+    rel = known - lo
+    dense[(rel[:, 0] * dims[1] + rel[:, 1]) * dims[2] + rel[:, 2]] = np.arange(len(known), dtype=np.int32)
+    flat = None
+    inside = None
+    for ax in range(3):  # one axis at a time: no (n, 3) temporaries
+        c = cells[:, ax] - lo[ax]
+        ok = (c >= 0) & (c < dims[ax])
+        inside = ok if inside is None else inside & ok
+        flat = c if flat is None else flat * dims[ax] + c
+    rows = np.flatnonzero(inside)
+    out[rows] = np.take(dense, flat[rows])
+    return out
 
 
 def expand_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:

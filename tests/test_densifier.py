@@ -113,3 +113,22 @@ def test_indexed_reference_rows_equal_brute_force(voxel_size, z_size):
     got = set(zip(owner.tolist(), rows.tolist()))
     expected = {(i, r) for i, v in enumerate(map(tuple, voxels)) for r in np.flatnonzero((cells == v).all(1)).tolist()}
     assert got == expected and len(rows) == len(expected)
+
+
+def test_cell_slots_finds_each_known_cell_on_the_dense_and_the_sorted_path(monkeypatch):
+    """cell_slots gives each query cell its index among the known cells, -1 for any other cell (also
+    outside the known cells' box, and beyond it on one axis only), with the dense array and with the
+    sorted search it falls back to for wide boxes."""
+    import labelprop.geometry as geometry
+
+    rng = np.random.default_rng(3)
+    known = np.unique(rng.integers(-20, 20, (300, 3)), axis=0)
+    known = known[rng.permutation(len(known))]
+    queries = np.concatenate([known[rng.integers(0, len(known), 500)], rng.integers(-30, 30, (2000, 3)),
+                              np.array([[-21, 0, 0], [0, 25, 0], [5, 5, 100]])])
+    index = {tuple(c): i for i, c in enumerate(known.tolist())}
+    want = np.array([index.get(tuple(c), -1) for c in queries.tolist()])
+    np.testing.assert_array_equal(geometry.cell_slots(known, queries), want)
+    monkeypatch.setattr(geometry, "DENSE_CELLS_MAX", 10)
+    np.testing.assert_array_equal(geometry.cell_slots(known, queries), want)
+    assert geometry.cell_slots(known[:0], queries).tolist() == [-1] * len(queries)

@@ -357,12 +357,19 @@ def test_key_table_lookup_is_exact_and_shared_until_the_table_changes():
 
 def test_sort_helpers_match_numpy_on_both_paths():
     """sort_stable / unique helpers agree with numpy's stable argsort and np.unique, below and above
-    the size where torch sorts (ties keep their order: a voxel's rows stay ascending)."""
-    from labelprop.geometry import TORCH_SORT_MIN, argsort_stable, sort_stable, unique_first_inverse, unique_sorted
+    the size where torch sorts, on both sides of the small-range (radix) limit (ties keep their
+    order: a voxel's rows stay ascending)."""
+    from labelprop.geometry import (
+        SMALL_RANGE_MIN, TORCH_SORT_MIN, argsort_stable, sort_stable, unique_first_inverse, unique_sorted,
+    )
 
     rng = np.random.default_rng(5)
-    for n in (0, 7, TORCH_SORT_MIN - 1, TORCH_SORT_MIN + 1000):
-        for values in (rng.integers(-50, 50, n), rng.integers(0, 1 << 60, n), rng.random(n).astype(np.float32)):
+    for n in (0, 7, SMALL_RANGE_MIN - 1, SMALL_RANGE_MIN + 5, TORCH_SORT_MIN - 1, TORCH_SORT_MIN + 1000):
+        edge = rng.integers(-7, (1 << 16) - 7, n)  # spans at most 2^16 - 1: the radix path from SMALL_RANGE_MIN
+        if n > 1:
+            edge[:2] = -7, (1 << 16) - 8
+        for values in (rng.integers(-50, 50, n), rng.integers(0, 1 << 60, n), rng.random(n).astype(np.float32),
+                       edge, edge + np.where(np.arange(n) == 1, 1, 0), rng.integers(0, 300, n).astype(np.uint16)):
             ref = np.argsort(values, kind="stable")
             ordered, order = sort_stable(values)
             np.testing.assert_array_equal(order, ref)

@@ -23,7 +23,7 @@ import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellLayout, KeyTable, VoxelIndex, argsort_stable, expand_ranges, finite_rows, floor_divide_rows, pack_keys,
+    CellLayout, KeyTable, VoxelIndex, argsort_stable, cell_slots, expand_ranges, finite_rows, floor_divide_rows, pack_keys,
     take_rows, unique_first_inverse, unique_sorted, voxel_coords,
 )
 from labelprop.registry import register
@@ -149,11 +149,12 @@ class SubvoxelDensifier(Densifier):
         # current points
         if self.context_current:
             finite, every = finite_rows(points)
-            ck = pack_keys(self._voxelise(points if every else take_rows(points, finite), index, with_sub=False)[0])
-            pos = np.minimum(np.searchsorted(uniq, ck), len(uniq) - 1)
-            hit = np.flatnonzero(uniq[pos] == ck)
-            grouped = hit[argsort_stable(pos[hit])]  # ascending rows inside each voxel
-            n_u = np.bincount(pos[hit], minlength=len(uniq))
+            cur_cells = self._voxelise(points if every else take_rows(points, finite), index, with_sub=False)[0]
+            slot = cell_slots(sel_cells[first], cur_cells)  # each point's selected voxel (uniq order) or -1
+            hit = np.flatnonzero(slot >= 0)
+            slot = slot[hit]
+            grouped = hit[argsort_stable(slot)]  # ascending rows inside each voxel
+            n_u = np.bincount(slot, minlength=len(uniq))
             cnt = n_u[inv]
             cur_rows = finite[grouped[expand_ranges((np.cumsum(n_u) - n_u)[inv], cnt)]]
             cur_set = np.repeat(set_of_sel, cnt)
