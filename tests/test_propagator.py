@@ -191,15 +191,18 @@ def brute_force_vote(prop: RadiusVotePropagator, ref: ReferenceCloud, q: np.ndar
 @pytest.mark.parametrize("kernel,confidence,min_weight", [("exp", "sum", 0.5), ("pow2", "mean", 0.5), ("exp", "mean", 0.5),
                                                        ("exp", "sum", 0.3), ("pow2", "sum", 0.5)])
 @pytest.mark.parametrize("use_index", [False, True])
-@pytest.mark.parametrize("layout", ["mixed", "regions"])
+@pytest.mark.parametrize("layout", ["mixed", "regions", "sure_regions"])
 def test_propagation_equals_brute_force_vote(kernel, confidence, min_weight, use_index, layout):
     # mixed confidences (some at or below min_weight: they can never vote), unknown labels, dynamic labels,
-    # a 5 cm grid like the accumulator's and queries in dense and empty regions; max_pairs small -> many blocks
+    # a 5 cm grid like the accumulator's and queries in dense and empty regions; max_pairs small -> many blocks.
+    # "sure_regions": most confidences are 1, as in the oracle and after sure votes (the voters' radii then
+    # come from two constants, the other confidences from the per-voter formula)
     rng = np.random.default_rng(11)
     pts = rng.uniform(-1.2, 1.2, (6000, 3)).astype(np.float32)
     labels = rng.choice([ROAD, BUILDING, CAR, -1, LS.classes.index("vegetation")], len(pts), p=[.3, .3, .15, .05, .2])
-    conf = rng.choice([1.0, 0.9, 0.6, 0.5, 0.3], len(pts)).astype(np.float32)
-    if layout == "regions":  # one label per 1.2 m slab: most cells see a single label (the propagator's shortcut)
+    conf = rng.choice([1.0, 0.9, 0.6, 0.5, 0.3], len(pts),
+                      p=[.7, .1, .1, .05, .05] if layout == "sure_regions" else None).astype(np.float32)
+    if layout != "mixed":  # one label per 1.2 m slab: most cells see a single label (the propagator's shortcut)
         slab = np.floor(pts[:, 0] / 1.2).astype(np.int64) % 3
         labels = np.array([ROAD, BUILDING, CAR])[slab]
         labels[rng.uniform(size=len(pts)) < 0.02] = -1

@@ -145,22 +145,11 @@ class RadiusVotePropagator(Propagator):
         table.build(voxel_coords(reference.points, cell), np.arange(len(reference), dtype=np.int64))
         return table, cell
 
-    def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int) -> "_Voters":
-        """Reference attributes in table order (one gather per frame, so that a block's
-        candidates, runs of consecutive table positions, are read sequentially)."""
-        slots = table.slots
-        pts = np.asarray(reference.points, np.float32)
-        xyz = np.empty((3, len(slots)), np.float32)
-        for ax in range(3):  # straight into (3, M) rows: no (M, 3) gather and transposed copy
-            np.take(pts[:, ax], slots, out=xyz[ax], mode="clip")
-        lab = np.take(reference.labels, slots)
-        conf = np.take(reference.confidences, slots).astype(np.float32, copy=False)
-        invalid = lab < 0
-        invalid |= lab >= num_classes
-        invalid |= conf <= self.min_weight
+    def _radii(self, conf: np.ndarray) -> tuple:
+        """Per-voter prefilter radii ``(r2, r2_in)`` ``(p,)`` float32 from confidences ``(p,)`` float32
+        (see :class:`_Voters`), in place, one pass per operation."""
         mw = np.float32(self.min_weight)
-        # in place, one pass per operation (the same float32 operations, so the same bits, as
-        # ratio = max(c, mw) / mw; base = log(ratio) d_p^2; r2 = min(base (1 + 1e-4) + 1e-6, r^2); ...)
+        # the same float32 operations as ratio = max(c, mw) / mw; base = log(ratio) d_p^2; ...
         base = np.maximum(conf, mw)
         base /= mw  # float32: its rounding (~1e-7) is far inside the margins below
         (np.log if self.kernel == "exp" else np.log2)(base, out=base)
@@ -171,14 +160,46 @@ class RadiusVotePropagator(Propagator):
         r2 = base * np.float32(1 + 1e-4)
         r2 += np.float32(1e-6)
         np.minimum(r2, r2_full, out=r2)
-        r2[invalid] = -1.0
         # inside r2_in a vote passes for sure: w >= min_weight * (1 + 1e-5) before float32 rounding (~3e-7)
         r2_in = base
         r2_in *= np.float32(1 - 1e-4)
         r2_in -= np.float32(1e-6)
         np.minimum(r2_in, r2_full * np.float32(1 - 1e-6), out=r2_in)
-        r2_in[invalid] = -1.0
-        lab[invalid] = -1
+        return r2, r2_in
+
+    def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int) -> "_Voters":
+        """Reference attributes in table order (one gather per frame, so that a block's
+        candidates, runs of consecutive table positions, are read sequentially)."""
+        slots = table.slots
+        pts = np.asarray(reference.points, np.float32)
+        xyz = np.empty((3, len(slots)), np.float32)
+        for ax in range(3):  # straight into (3, M) rows: no (M, 3) gather and transposed copy
+            np.take(pts[:, ax], slots, out=xyz[ax], mode="clip")
+        lab = np.take(reference.labels, slots)
+        conf = np.take(reference.confidences, slots).astype(np.float32, copy=False)
+        # most voters have confidence 1 (ground truth; labels settled by a sure vote): their radii are two
+        # constants, and only the others go through the per-voter formula (same operations, same values)
+        sure_conf = conf == np.float32(1.0)
+        other = np.flatnonzero(~sure_conf) if np.count_nonzero(sure_conf) * 2 > len(conf) else None
+        if other is None:
+            r2, r2_in = self._radii(conf)
+        else:
+            r2_one, r2_in_one = self._radii(np.ones(64, np.float32))
+            r2, r2_in = np.full(len(conf), r2_one[0], np.float32), np.full(len(conf), r2_in_one[0], np.float32)
+            if len(other):
+                r2[other], r2_in[other] = self._radii(conf[other])
+        # unknown or out-of-set labels (negative ones wrap to huge unsigned values: one test), and
+        # confidences that cannot pass min_weight, cannot vote
+        invalid = lab.view(np.uint64) >= np.uint64(num_classes) if lab.dtype == np.int64 else (
+            (lab < 0) | (lab >= num_classes))
+        bad = np.flatnonzero(invalid)
+        mw = np.float32(self.min_weight)
+        low = np.flatnonzero(conf <= mw) if other is None else other[conf[other] <= mw]  # confidence-1 rows pass
+        if len(low):
+            bad = np.union1d(bad, low)
+        r2[bad] = -1.0
+        r2_in[bad] = -1.0
+        lab[bad] = -1
         return _Voters(xyz, r2, r2_in, lab, conf)
 
     def propagate(self, reference: ReferenceCloud, points: np.ndarray) -> Propagation:
