@@ -108,6 +108,19 @@ def sort_stable(values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return ordered.numpy(), order.numpy()
 
 
+def search_sorted(haystack: np.ndarray, needles: np.ndarray) -> np.ndarray:
+    """``np.searchsorted(haystack, needles)`` (side ``left``) ``(n,)`` int64 for a sorted 1-D int64
+    ``haystack``. Many needles go through ``torch.searchsorted``, which splits them over the
+    process's intra-op threads (a scan's 120k keys in a 1M table: ~5 -> ~3 ms on 2 cores); one
+    thread keeps numpy's, which is faster alone on sorted needles."""
+    h = np.ascontiguousarray(haystack)
+    v = np.ascontiguousarray(needles)
+    if (len(v) < TORCH_SORT_MIN or torch.get_num_threads() < 2 or h.dtype != np.int64 or v.dtype != np.int64
+            or h.ndim != 1 or v.ndim != 1):
+        return np.searchsorted(h, v)
+    return torch.searchsorted(torch.from_numpy(h), torch.from_numpy(v)).numpy()
+
+
 def argsort_stable(values: np.ndarray) -> np.ndarray:
     """``(n,)`` int64 stable argsort of a 1-D numeric array (see :func:`sort_stable`)."""
     return sort_stable(values)[1]
@@ -322,7 +335,7 @@ class KeyTable:
     def locate(self, keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """``(pos (n,) int64, hit (n,) bool)``: each key's ``searchsorted`` position (where a new key
         would be inserted) and whether the table holds it there."""
-        pos = np.searchsorted(self.keys, keys)
+        pos = search_sorted(self.keys, np.asarray(keys, np.int64))
         pos_c = np.minimum(pos, max(len(self.keys) - 1, 0))
         hit = (pos < len(self.keys)) & (self.keys[pos_c] == keys) if len(self.keys) else np.zeros(len(keys), bool)
         return pos, hit

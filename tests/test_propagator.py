@@ -363,7 +363,8 @@ def test_sort_helpers_match_numpy_on_both_paths():
     the size where torch sorts, on both sides of the small-range (radix) limit (ties keep their
     order: a voxel's rows stay ascending)."""
     from labelprop.geometry import (
-        SMALL_RANGE_MIN, TORCH_SORT_MIN, argsort_stable, sort_stable, unique_first_inverse, unique_sorted,
+        SMALL_RANGE_MIN, TORCH_SORT_MIN, argsort_stable, search_sorted, sort_stable, unique_first_inverse,
+        unique_sorted,
     )
 
     rng = np.random.default_rng(5)
@@ -384,6 +385,9 @@ def test_sort_helpers_match_numpy_on_both_paths():
             np.testing.assert_array_equal(first, rfirst)
             np.testing.assert_array_equal(inv, rinv.reshape(-1))
             np.testing.assert_array_equal(unique_sorted(values), ru)
+            if values.dtype == np.int64:  # search_sorted: numpy's left positions, on both paths
+                hay = np.sort(values[: n // 2])
+                np.testing.assert_array_equal(search_sorted(hay, values), np.searchsorted(hay, values))
 
 
 def test_cell_label_range_equals_a_reduction_per_cell():
