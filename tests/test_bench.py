@@ -45,3 +45,58 @@ def test_unknown_suite_is_one_line(tmp_path):
     res = run_cli(["labelprop-bench", "suites=[nope]", f"hydra.run.dir={tmp_path}"])
     assert res.returncode == 1
     assert "unknown benchmark suite(s) ['nope']; available: geometric, kpconv, srunet" in res.stderr
+
+
+def _ab_tool():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "ab_geometric.py"
+    spec = importlib.util.spec_from_file_location("ab_geometric", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_ab_tool_pairs_two_checkouts_in_one_process(tmp_path):
+    """tools/ab_geometric.py runs two copies of the package side by side on the same scans: the same
+    checkout twice gives identical labels, a figure per stage, and leaves the test process's own
+    labelprop modules in place."""
+    import sys
+    from pathlib import Path
+
+    import pytest
+
+    import labelprop.pipeline
+
+    tool = _ab_tool()
+    root = str(Path(__file__).resolve().parents[1])
+    result = tool.main(["--before", root, "--after", root, "--sensor", "none", "--frames", "3", "--warm", "1",
+                        "--num-scans", "2", "--json", str(tmp_path / "ab.json")])
+    assert result["identical"] == {"propagated": True, "fused": True}
+    assert result["frames_measured"] == 2 and result["points_per_scan"] > 100_000
+    stages = result["stages"]
+    assert set(stages) == {"accumulator", "propagator", "clusterer", "densifier", "fuser", "total"}
+    assert all(f["before_ms"] > 0 and f["after_ms"] > 0 for k, f in stages.items() if k != "fuser")
+    assert json.loads((tmp_path / "ab.json").read_text())["stages"]["total"] == stages["total"]
+    assert sys.modules["labelprop.pipeline"] is labelprop.pipeline  # the copies were swapped out again
+    with pytest.raises(SystemExit, match="neither a folder nor a git revision"):
+        tool.main(["--before", "no-such-revision-xyz", "--sensor", "none", "--frames", "2", "--warm", "1"])
+
+
+def test_ab_tool_checks_out_a_git_revision(tmp_path):
+    """--before REV: a temporary worktree of this repository at REV, removed afterwards."""
+    import subprocess
+    from pathlib import Path
+
+    import pytest
+
+    root = Path(__file__).resolve().parents[1]
+    if subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True).returncode:
+        pytest.skip("not a git checkout: no revision to compare with")
+    before = subprocess.run(["git", "-C", str(root), "worktree", "list"], capture_output=True, text=True).stdout
+    result = _ab_tool().main(["--before", "HEAD", "--sensor", "none", "--frames", "2", "--warm", "1",
+                              "--num-scans", "2"])
+    assert result["frames_measured"] == 1 and set(result["identical"]) == {"propagated", "fused"}
+    after = subprocess.run(["git", "-C", str(root), "worktree", "list"], capture_output=True, text=True).stdout
+    assert after == before  # the temporary worktree is gone
