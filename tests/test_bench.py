@@ -33,6 +33,10 @@ def test_bench_writes_every_suite(tmp_path):
     assert geo["frame_wall_ms_median"] >= geo["geometric_total_ms_median"] * 0.95
     assert geo["frame_process_cpu_ms_median"] > 0
     assert f"whole frame: {geo['frame_wall_ms_median']:.1f} ms wall" in out
+    # the machine's speed before and after the frames, to compare runs on a drifting shared CPU
+    cal = geo["calibration_ms"]
+    assert cal["start"] > 0 and cal["end"] > 0
+    assert f"a fixed numpy workload took {cal['start']:.1f} ms before the frames" in out
     # and the picture of what dominates, beside the figures
     from labelprop.viz import read_png
 

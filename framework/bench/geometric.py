@@ -158,6 +158,29 @@ def kdtree_propagation(prop: RadiusVotePropagator, ref, points: np.ndarray) -> n
     return out
 
 
+def calibration_ms(repeats: int = 5, seed: int = 0) -> float:
+    """Median ms of a fixed numpy workload like the stages' passes (random gathers, a sort, a sorted
+    search, elementwise passes over 1M elements). Shared CPUs drift in speed within minutes, so the
+    bench times it before and after the frames: two runs compare fairly only when it agrees."""
+    rng = np.random.default_rng(seed)
+    n = 1 << 20
+    keys = np.sort(rng.integers(0, 1 << 40, n))
+    needles = np.sort(rng.integers(0, 1 << 40, n // 8))
+    perm = rng.permutation(n)
+    x = rng.random(n, dtype=np.float32)
+    laps = []
+    for _ in range(max(1, int(repeats))):
+        t0 = time.perf_counter()
+        y = np.take(x, perm)
+        np.searchsorted(keys, needles)
+        np.argsort(perm[: n // 4], kind="stable")
+        y *= y
+        np.exp(-y, out=y)
+        np.flatnonzero(y > 0.5)
+        laps.append(time.perf_counter() - t0)
+    return _median_ms(laps)
+
+
 def _median_ms(values: List[float]) -> float:
     return float(np.median(values) * 1000.0) if values else float("nan")
 
@@ -222,6 +245,7 @@ def run(
 
     frame_wall: List[float] = []
     frame_cpu: List[float] = []
+    calibration = {"start": calibration_ms(seed=seed)}
     for i, scan in enumerate(tqdm(scans, total=frames, desc="geometric bench", unit="frame", disable=None)):
         ref = pipe.accumulator.reference()
         cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -269,6 +293,7 @@ def run(
                 t0 = time.perf_counter()
                 kmeans2(rpts, 20, iter=km.max_iterations, minit="++", seed=seed)
                 base_km.append(time.perf_counter() - t0)
+    calibration["end"] = calibration_ms(seed=seed)
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
     # memory over a long sequence, accumulator only
@@ -308,6 +333,7 @@ def run(
         "frame_wall_ms_median": _median_ms(frame_wall),
         "frame_process_cpu_ms_median": _median_ms(frame_cpu),
         "peak_rss_mb": peak_rss_mb,
+        "calibration_ms": calibration,
         "baselines": {
             "propagation_ours_ms": _median_ms(ours_prop),
             "propagation_ckdtree_ms": _median_ms(base_prop),
@@ -370,6 +396,10 @@ def summary(figures: Dict[str, object]) -> str:
         cpu, wall = figures["frame_process_cpu_ms_median"], figures["frame_wall_ms_median"]
         lines.append(f"  whole frame: {wall:.1f} ms wall, {cpu:.1f} ms CPU over all threads "
                      f"({cpu / wall:.2f} cores busy)")
+    cal = figures.get("calibration_ms") or {}
+    if cal:
+        lines.append(f"  machine check: a fixed numpy workload took {cal['start']:.1f} ms before the frames and "
+                     f"{cal['end']:.1f} ms after (runs compare fairly when these agree)")
     base = figures["baselines"]
     if base.get("propagation_speedup"):
         lines.append(f"  propagation vs cKDTree: {base['propagation_speedup']:.1f}x "
