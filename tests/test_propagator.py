@@ -410,3 +410,112 @@ def test_cell_label_range_equals_a_reduction_per_cell():
         assert lmax[c] == lab.max()
         assert lmin[c] == (valid.min() if len(valid) else big)
     assert ((lmin != lmax) & (lmax >= 0)).sum() > 20  # the test sees mixed cells
+
+
+def _split_case():
+    """A region-labelled reference with the accumulator's index and queries over it (a few thousand
+    queries, so that tests can split them with a lowered parallel_min_queries)."""
+    rng = np.random.default_rng(21)
+    pts = rng.uniform(-2.0, 2.0, (40000, 3)).astype(np.float32)
+    slabs = np.array([ROAD, BUILDING, LS.classes.index("vegetation"), CAR])  # car: dynamic, never propagated
+    labels = slabs[np.floor(pts[:, 0] / 0.7).astype(np.int64) % 4]
+    labels[rng.uniform(size=len(pts)) < 0.03] = -1
+    conf = rng.choice([1.0, 0.8, 0.4], len(pts), p=[.8, .15, .05]).astype(np.float32)
+    acc = VoxelWindowAccumulator(num_scans=2)
+    acc.insert(pts, labels, conf, 0, np.eye(4))
+    q = rng.uniform(-2.2, 2.2, (6000, 3)).astype(np.float32)
+    q[::97] = np.nan  # non-finite queries stay unlabelled on both paths
+    return acc.reference(), q
+
+
+def test_worker_processes_give_identical_results():
+    """propagator.workers=2: the query side split over a worker process (shared memory) gives the
+    same labels and confidences, bit for bit, as one process; the workers are reused from frame to
+    frame and stop on close()."""
+    ref, q = _split_case()
+    single = make().propagate(ref, q)
+    p = make(workers=2)
+    p.parallel_min_queries = 1000
+    try:
+        for _ in range(2):  # the second frame reuses the worker and its shared segments
+            split = p.propagate(ref, q)
+            np.testing.assert_array_equal(split.labels, single.labels)
+            np.testing.assert_array_equal(split.confidences, single.confidences)
+            assert {"share", "wait", "pass2"} <= set(p.step_seconds)
+        assert (single.labels >= 0).mean() > 0.5 and len(np.unique(single.labels)) >= 4
+        procs = list(p._pool._procs)
+        assert procs and all(pr.is_alive() for pr in procs)
+    finally:
+        p.close()
+    assert all(not pr.is_alive() for pr in procs)
+    # below the threshold a frame stays in this process (no worker started)
+    small = make(workers=2)
+    np.testing.assert_array_equal(small.propagate(ref, q[:500]).labels, make().propagate(ref, q[:500]).labels)
+    assert small._pool is None
+
+
+def test_worker_failure_falls_back_to_this_process(monkeypatch, caplog):
+    """No shared memory (or a worker that cannot start): one warning, then the frame and every later
+    one run in this process, with the same results."""
+    import labelprop.builtin.propagator as propagator_module
+
+    ref, q = _split_case()
+    single = make().propagate(ref, q)
+
+    class NoSharedMemory(propagator_module.SharedArrays):
+        def array(self, name, shape, dtype):
+            raise OSError("no space left on device (test)")
+
+    monkeypatch.setattr(propagator_module, "SharedArrays", NoSharedMemory)
+    p = make(workers=2)
+    p.parallel_min_queries = 1000
+    with caplog.at_level("WARNING", logger="labelprop.builtin.propagator"):
+        out = p.propagate(ref, q)
+    np.testing.assert_array_equal(out.labels, single.labels)
+    assert "workers failed" in caplog.text and "running in this process" in caplog.text
+    assert p._parallel_failed and p._pool is None
+    np.testing.assert_array_equal(p.propagate(ref, q).confidences, single.confidences)
+
+
+def test_workers_config_and_pickling():
+    import os
+    import pickle
+
+    with pytest.raises(ConfigError, match="workers"):
+        RadiusVotePropagator(workers=-1)
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert RadiusVotePropagator(workers=0).workers == cpus
+    ref, q = _split_case()
+    p = make(workers=2)
+    p.parallel_min_queries = 1000
+    try:
+        p.propagate(ref, q)
+        clone = pickle.loads(pickle.dumps(p))  # a copy (e.g. for a data-loader worker) starts its own pool
+        assert clone._pool is None and clone.workers == 2
+        np.testing.assert_array_equal(clone.propagate(ref, q).labels, p.propagate(ref, q).labels)
+        clone.close()
+    finally:
+        p.close()
+
+
+def test_part_rows_cover_every_query_once_in_whole_cell_groups():
+    from labelprop.builtin.propagator import PART_BLOCK, part_rows
+
+    rng = np.random.default_rng(8)
+    keys = np.sort(rng.integers(0, 1 << 20, 20000))
+    sub_bits = 9  # cells of 512 keys: ~10 queries per cell
+    for parts in (1, 2, 3):
+        rows = [part_rows(keys, sub_bits, p, parts) for p in range(parts)]
+        every = np.concatenate(rows)
+        assert len(every) == len(keys) and np.array_equal(np.sort(every), np.arange(len(keys)))
+        owner = np.empty(len(keys), np.int64)
+        for p, r in enumerate(rows):
+            assert np.all(np.diff(r) > 0)  # ascending: the keys of a part stay sorted
+            owner[r] = p
+        cells = keys >> sub_bits
+        for c in np.unique(cells)[:: 7]:
+            assert len(np.unique(owner[cells == c])) == 1  # a cell's queries are never split
+        if parts > 1:  # alternating blocks: every part gets work from all over the key range
+            assert all(len(r) > len(keys) / parts / 2 for r in rows)
+            assert all(np.ptp(keys[r]) > 0.8 * np.ptp(keys) for r in rows)
+    assert PART_BLOCK >= 1

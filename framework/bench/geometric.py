@@ -204,6 +204,7 @@ def run(
     memory_frames: int = 1000,
     seed: int = 0,
     sensor: Optional[str] = "hdl64",
+    workers: int = 1,
 ) -> Dict[str, object]:
     """Run the benchmark; returns (and writes to ``out_dir/geometric.json``) the figures.
 
@@ -211,12 +212,12 @@ def run(
     simulator with ``sensor`` (scene seed ``seed + 1``), else (``sensor=None``)
     from :func:`synthetic_street`. Stage times are medians over the frames after
     the window holds ``num_scans`` scans (all frames after the first when the run
-    is shorter)."""
+    is shorter). ``workers``: the propagator's processes (``propagator.workers``)."""
     ls = load_label_set("semantickitti")
     ctx = RunContext(label_set=ls, seed=seed)
     stages = dict(
         odometry=DatasetPoses(), accumulator=VoxelWindowAccumulator(num_scans=num_scans),
-        propagator=RadiusVotePropagator(), clusterer=KMeansClusterer(), densifier=SubvoxelDensifier(),
+        propagator=RadiusVotePropagator(workers=workers), clusterer=KMeansClusterer(), densifier=SubvoxelDensifier(),
         segmenter=GroundTruthSegmenter(), fuser=NetworkOverrideFuser(),
     )
     pipe = Pipeline("labelprop", stages, ctx)
@@ -319,8 +320,10 @@ def run(
         if "frame_100_mb" in memory:
             memory["ratio_last_over_100"] = memory[f"frame_{memory_frames}_mb"] / memory["frame_100_mb"]
 
+    pipe.propagator.close()
     figures: Dict[str, object] = {
         "source": source,
+        "propagator_workers": pipe.propagator.workers,
         "frames_measured": measured,
         "num_scans": num_scans,
         "points_per_scan_median": float(np.median(sizes)) if sizes else 0.0,
@@ -385,7 +388,8 @@ def summary(figures: Dict[str, object]) -> str:
     ms = figures["ms_per_frame_median"]
     total = figures["geometric_total_ms_median"]
     lines = [f"geometric stages on {figures['source']} ({figures['frames_measured']} frames measured, "
-             f"{figures['points_per_scan_median']:.0f} points per scan, reference {figures['reference_points_median']:.0f}):"]
+             f"{figures['points_per_scan_median']:.0f} points per scan, reference {figures['reference_points_median']:.0f}, "
+             f"propagator workers {figures.get('propagator_workers', 1)}):"]
     lines += [f"  {k:<12s} {v:8.1f} ms" for k, v in ms.items()]
     verdict = "met" if total <= GOAL_MS else f"NOT met, {total / GOAL_MS:.1f}x over"
     lines.append(f"  {'total':<12s} {total:8.1f} ms   (goal {GOAL_MS:.0f} ms: {verdict})")

@@ -30,22 +30,26 @@ leaves it). The other queries go through the full 27-cell blocks and a per-row
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import os
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import Dict, Optional
 
 import numpy as np
+import torch
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellBlock, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan, radius_blocks,
-    take_rows, voxel_coords,
+    CellBlock, CellDirectory, CellLayout, CellPlan, KeyTable, LabelBoxes, PointLookup, VoxelIndex, block_sq_dists,
+    cell_plan, radius_blocks, row_view, take_rows, voxel_coords,
 )
 from labelprop.registry import register
-from labelprop.stages import Propagator
+from labelprop.stages import Propagator, RunContext
 from labelprop.types import Propagation, ReferenceCloud
+from labelprop.workers import SharedArrays, WorkerError, WorkerPool
 
 log = logging.getLogger(__name__)
 
@@ -72,12 +76,22 @@ class RadiusVotePropagator(Propagator):
     hash_cell: ``radius`` (cells of the radius) or ``search_voxel`` (cells of
         exactly ``search_voxel``, all 27 neighbours visited; slower, same result).
     max_pairs: candidate pairs per processing chunk (bounds memory).
+    workers: processes sharing the query side of each frame (the plan, label ranges and both
+        passes), the reference and the queries in shared memory: 1 (default) runs everything in
+        this process, ``n > 1`` adds ``n - 1`` worker processes, 0 one process per CPU. Results are
+        identical; on 2 cores 2 workers take ~30 % off that part (docs/performance.md). Frames of
+        fewer than ``parallel_min_queries`` queries stay in this process.
 
     After each call, ``step_seconds`` holds the wall time of its steps (``lookup``: the scan's
     voxel keys and table positions, which the accumulator's insert then reuses; ``reference``,
-    ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``); ``labelprop-bench``
-    reports their medians.
+    ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``; with workers, ``share``: the
+    frame's arrays into shared memory, ``wait``: for the workers after this process's part,
+    ``collect``: the results back, the query-side steps being this process's part);
+    ``labelprop-bench`` reports their medians.
     """
+
+    parallel_min_queries = 20_000
+    """Frames with fewer finite queries are not split over the workers (the hand-over would dominate)."""
 
     def __init__(
         self,
@@ -88,6 +102,7 @@ class RadiusVotePropagator(Propagator):
         confidence: str = "sum",
         hash_cell: str = "radius",
         max_pairs: int = 2_000_000,
+        workers: int = 1,
     ) -> None:
         if not d_p > 0:
             raise ConfigError(f"propagator.d_p={d_p}: must be > 0 (metres)")
@@ -101,6 +116,8 @@ class RadiusVotePropagator(Propagator):
             raise ConfigError(f"propagator.confidence={confidence!r}: choose one of {', '.join(CONFIDENCES)}")
         if hash_cell not in ("radius", "search_voxel"):
             raise ConfigError(f"propagator.hash_cell={hash_cell!r}: choose 'radius' or 'search_voxel'")
+        if int(workers) < 0:
+            raise ConfigError(f"propagator.workers={workers}: use 1 (this process), n > 1 processes, or 0 (one per CPU)")
         self.d_p = float(d_p)
         self.search_voxel = float(search_voxel)
         self.min_weight = float(min_weight)
@@ -108,6 +125,10 @@ class RadiusVotePropagator(Propagator):
         self.confidence = confidence
         self.hash_cell = hash_cell
         self.max_pairs = int(max_pairs)
+        self.workers = int(workers) if int(workers) > 0 else usable_cpus()
+        self._pool: Optional[WorkerPool] = None
+        self._shared: Optional[SharedArrays] = None
+        self._parallel_failed = False
         self.sure_votes = max(1, math.ceil(1.0 / self.min_weight - 1e-9))  # this many sure votes: sum > 1
         log_base = math.log(1.0 / self.min_weight) if kernel == "exp" else math.log2(1.0 / self.min_weight)
         self.radius = self.d_p * math.sqrt(log_base) if self.min_weight < 1 else 0.0
@@ -167,25 +188,36 @@ class RadiusVotePropagator(Propagator):
         np.minimum(r2_in, r2_full * np.float32(1 - 1e-6), out=r2_in)
         return r2, r2_in
 
-    def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int) -> "_Voters":
+    def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int,
+                          shared: Optional[SharedArrays] = None) -> "_Voters":
         """Reference attributes in table order (one gather per frame, so that a block's
-        candidates, runs of consecutive table positions, are read sequentially)."""
+        candidates, runs of consecutive table positions, are read sequentially); into ``shared``
+        arrays when workers read them too."""
         slots = table.slots
+        m = len(slots)
+
+        def alloc(name, shape, dtype):
+            return np.empty(shape, dtype) if shared is None else shared.array(name, shape, dtype)
+
         pts = np.asarray(reference.points, np.float32)
-        xyz = np.empty((3, len(slots)), np.float32)
+        xyz = alloc("xyz_t", (3, m), np.float32)
         for ax in range(3):  # straight into (3, M) rows: no (M, 3) gather and transposed copy
             np.take(pts[:, ax], slots, out=xyz[ax], mode="clip")
-        lab = np.take(reference.labels, slots)
-        conf = np.take(reference.confidences, slots).astype(np.float32, copy=False)
+        lab = alloc("voter_labels", (m,), np.int64)
+        np.take(np.asarray(reference.labels, np.int64), slots, out=lab, mode="clip")
+        conf = alloc("conf", (m,), np.float32)
+        np.take(np.asarray(reference.confidences, np.float32), slots, out=conf, mode="clip")
         # most voters have confidence 1 (ground truth; labels settled by a sure vote): their radii are two
         # constants, and only the others go through the per-voter formula (same operations, same values)
         sure_conf = conf == np.float32(1.0)
         other = np.flatnonzero(~sure_conf) if np.count_nonzero(sure_conf) * 2 > len(conf) else None
+        r2, r2_in = alloc("r2", (m,), np.float32), alloc("r2_in", (m,), np.float32)
         if other is None:
-            r2, r2_in = self._radii(conf)
+            r2[:], r2_in[:] = self._radii(conf)
         else:
             r2_one, r2_in_one = self._radii(np.ones(64, np.float32))
-            r2, r2_in = np.full(len(conf), r2_one[0], np.float32), np.full(len(conf), r2_in_one[0], np.float32)
+            r2.fill(r2_one[0])
+            r2_in.fill(r2_in_one[0])
             if len(other):
                 r2[other], r2_in[other] = self._radii(conf[other])
         # unknown or out-of-set labels (negative ones wrap to huge unsigned values: one test), and
@@ -223,22 +255,84 @@ class RadiusVotePropagator(Propagator):
         lap("lookup")
         if not len(rows_f):
             return out
+        parts = self.workers if (self.workers > 1 and len(rows_f) >= self.parallel_min_queries
+                                 and not self._parallel_failed) else 1
+        if parts > 1:
+            try:
+                return self._propagate_parts(table, grid, reference, points, lookup, out, parts, lap)
+            except (OSError, WorkerError) as err:  # no shared memory, a worker that cannot start or died
+                log.warning("propagator: %d workers failed (%s); running in this process from now on",
+                            parts, str(err).strip().splitlines()[-1])
+                self._parallel_failed = True
+                self.close()
+                out = Propagation.unlabelled(n)
+                self.step_seconds = {}
+                lap = _Laps(self.step_seconds)
         voters = self._sorted_reference(table, reference, C)
         lap("reference")
         queries = take_rows(points, rows_f)
-        q_t = queries.T.copy()
-        plan = cell_plan(table, grid, queries, self.radius, sorted_keys=lookup.keys)
-        lap("plan")
-        q_min = q_max = None
-        if self.confidence == "sum":
-            cell_range = table.directory().label_range(voters.voter_labels)
-            plan = plan.with_labels(table, voters.voter_labels, cell_range)
-            lap("label_ranges")
-            q_min, q_max = self._reachable_labels(table, plan, voters, q_t, cell_range)
-            lap("label_reach")
-        _Job(self, table, grid, queries, q_t, rows_f, voters, out, np.zeros(len(rows_f), bool), lookup.pos,
-             q_min, q_max).run(plan, lap)
+        solve_queries(self, _TableView.of(table), grid, queries, lookup.keys, lookup.pos, rows_f, voters, out, lap)
         return out
+
+    def _propagate_parts(self, table: KeyTable, grid: float, reference: ReferenceCloud, points: np.ndarray,
+                         lookup: PointLookup, out: Propagation, parts: int, lap: "_Laps") -> Propagation:
+        """The query side split over ``parts`` processes: this one does part 0, the workers the others,
+        all reading the frame's arrays from shared memory and writing their queries' results there."""
+        if self._shared is None:
+            self._shared = SharedArrays()
+            self._pool = WorkerPool(self.workers - 1)
+        sh = self._shared
+        C = self.context.label_set.num_classes
+        self._sorted_reference(table, reference, C, shared=sh)
+        lap("reference")
+        directory = table.directory()
+        sh.put("cell_keys", directory.cell_keys)
+        sh.put("starts", directory.starts)
+        np.take(row_view(points), lookup.rows, out=row_view(sh.array("queries", (len(lookup.rows), 3), np.float32)))
+        sh.put("keys", lookup.keys)
+        sh.put("pos", lookup.pos)
+        sh.put("rows_f", lookup.rows)
+        sh.array("out_labels", (len(points),), np.int64).fill(-1)
+        sh.array("out_conf", (len(points),), np.float32).fill(0.0)
+        lap("share")
+        params = {k: getattr(self, k) for k in ("d_p", "search_voxel", "min_weight", "kernel", "confidence",
+                                                 "hash_cell", "max_pairs")}
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # one core per process while the parts run
+        try:
+            task = dict(params=params, layout=table.layout.k, grid=grid, table_size=len(table),
+                        label_set=self.context.label_set)
+            pending = self._pool.run(solve_part, sh, parts, **task)
+            try:
+                solve_part(sh.views(), {"owner": self}, 0, parts, lap=lap, **task)
+            except BaseException:
+                with contextlib.suppress(Exception):  # collect the workers' answers: the next frame's are its own
+                    pending.wait()
+                raise
+            t0 = time.perf_counter()
+            pending.wait()
+            self.step_seconds["wait"] = time.perf_counter() - t0
+            lap.last = time.perf_counter()
+        finally:
+            torch.set_num_threads(threads)
+        views = sh.views()
+        out.labels[:] = views["out_labels"]
+        out.confidences[:] = views["out_conf"]
+        lap("collect")
+        return out
+
+    def close(self) -> None:
+        """Stop the worker processes and free the shared memory (also done when the stage is collected)."""
+        if self._pool is not None:
+            self._pool.close()
+        if self._shared is not None:
+            self._shared.close()
+        self._pool = self._shared = None
+
+    def __getstate__(self) -> Dict:
+        state = dict(self.__dict__)
+        state.update(_pool=None, _shared=None)  # processes and segments stay with their owner
+        return state
 
     def _reachable_labels(self, table: KeyTable, plan: CellPlan, voters: "_Voters", q_t: np.ndarray,
                           cell_range) -> tuple:
@@ -264,6 +358,90 @@ class RadiusVotePropagator(Propagator):
             rows, lmin, lmax = boxes.reachable_range(plan, mixed, q_t, reach)
             q_min[rows], q_max[rows] = lmin, lmax
         return q_min, q_max
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def solve_queries(prop: RadiusVotePropagator, table: "_TableView", grid: float, queries: np.ndarray,
+                  keys: np.ndarray, pos: np.ndarray, rows: np.ndarray, voters: "_Voters", out: Propagation,
+                  lap: "_Laps") -> None:
+    """The query side of a frame for ``queries`` ``(n, 3)`` float32 in voxel-key order (whole groups:
+    all the queries of a cell or none): the cell plan, the label ranges and reach, then both passes.
+    ``keys``, ``pos`` ``(n,)`` int64: their voxel keys and table positions; ``rows`` ``(n,)`` int64
+    their rows in the scan, where ``out`` receives their labels and confidences."""
+    q_t = queries.T.copy()
+    plan = cell_plan(table, grid, queries, prop.radius, sorted_keys=keys)
+    lap("plan")
+    q_min = q_max = None
+    if prop.confidence == "sum":
+        cell_range = table.directory().label_range(voters.voter_labels)
+        plan = plan.with_labels(table, voters.voter_labels, cell_range)
+        lap("label_ranges")
+        q_min, q_max = prop._reachable_labels(table, plan, voters, q_t, cell_range)
+        lap("label_reach")
+    _Job(prop, table, grid, queries, q_t, rows, voters, out, np.zeros(len(rows), bool), pos, q_min, q_max).run(plan, lap)
+
+
+PART_BLOCK = 64
+"""Query groups per block when a frame is split: part ``p`` of ``P`` takes the blocks ``b`` with
+``b % P == p``, so that every part gets a share of the dense and of the mixed regions."""
+
+
+def part_rows(keys: np.ndarray, sub_bits: int, part: int, parts: int) -> np.ndarray:
+    """Positions ``(k,)`` int64 (ascending) of the sorted voxel ``keys`` ``(n,)`` that belong to ``part``:
+    whole cell groups (keys equal above ``sub_bits``), in blocks of :data:`PART_BLOCK` groups."""
+    cells = keys >> sub_bits
+    new_group = np.empty(len(cells), bool)
+    new_group[:1] = True
+    np.not_equal(cells[1:], cells[:-1], out=new_group[1:])
+    group = np.cumsum(new_group) - 1
+    return np.flatnonzero((group // PART_BLOCK) % parts == part)
+
+
+def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, params: Dict, layout, grid: float,
+               table_size: int, label_set, lap: Optional["_Laps"] = None) -> int:
+    """One part of a split frame (see :meth:`RadiusVotePropagator._propagate_parts`): in a worker, or in
+    the owner for part 0 (``state["owner"]``: the owner's propagator). Returns the part's query count."""
+    prop = state.get("owner")
+    if prop is None:  # a worker: its propagator is built once per configuration and label set
+        key = (tuple(sorted(params.items())), label_set.name, tuple(label_set.classes), tuple(label_set.dynamic))
+        if state.get("key") != key:
+            prop = RadiusVotePropagator(**params)
+            prop.bind(RunContext(label_set=label_set))
+            state.update(key=key, prop=prop)
+        prop = state["prop"]
+    table = _TableView(CellLayout(tuple(layout)), CellDirectory(arrays["cell_keys"], arrays["starts"]), table_size)
+    voters = _Voters(arrays["xyz_t"], arrays["r2"], arrays["r2_in"], arrays["voter_labels"], arrays["conf"])
+    sel = part_rows(arrays["keys"], sum(table.layout.sub_bits), part, parts)
+    out = Propagation(labels=arrays["out_labels"], confidences=arrays["out_conf"])
+    solve_queries(prop, table, grid, take_rows(arrays["queries"], sel), arrays["keys"][sel], arrays["pos"][sel],
+                  arrays["rows_f"][sel], voters, out, lap if lap is not None else _Laps({}))
+    return len(sel)
+
+
+@dataclass
+class _TableView:
+    """What the query side reads of a :class:`KeyTable`: its layout, cell directory and size (so that
+    workers need only the directory, not the table's keys and slots)."""
+
+    layout: "CellLayout"
+    _directory: "CellDirectory"
+    size: int
+
+    @staticmethod
+    def of(table: KeyTable) -> "_TableView":
+        return _TableView(table.layout, table.directory(), len(table))
+
+    def directory(self) -> "CellDirectory":
+        return self._directory
+
+    def __len__(self) -> int:
+        return self.size
 
 
 class _Laps:

@@ -1,0 +1,43 @@
+"""labelprop.workers: spawned worker processes running module-level tasks on shared numpy arrays."""
+
+import numpy as np
+import pytest
+
+from labelprop.workers import SharedArrays, WorkerError, WorkerPool
+
+
+def scaled_sum(arrays, state, part, parts, factor):
+    """Task: part p sums its share of ``x`` times ``factor`` into ``out[p]``; counts its calls."""
+    state["calls"] = state.get("calls", 0) + 1
+    x = arrays["x"]
+    arrays["out"][part] = x[part::parts].sum() * factor
+    return state["calls"]
+
+
+def failing(arrays, state, part, parts):
+    raise ValueError(f"part {part} cannot")
+
+
+def test_pool_runs_parts_on_shared_arrays_and_follows_replaced_segments():
+    shared = SharedArrays()
+    pool = WorkerPool(2)
+    try:
+        for size, factor in ((1000, 2.0), (1000, 3.0), (50_000, 1.0)):  # the last one outgrows the segment
+            x = shared.put("x", np.arange(size, dtype=np.float64))
+            out = shared.array("out", (3,), np.float64)
+            out[:] = 0
+            pending = pool.run(scaled_sum, shared, 3, factor=factor)
+            scaled_sum(shared.views(), {}, 0, 3, factor)  # the owner's part
+            calls = pending.wait()
+            np.testing.assert_allclose(out, [x[p::3].sum() * factor for p in range(3)])
+        assert calls == [3, 3]  # each worker kept its state between tasks
+        with pytest.raises(WorkerError, match="part 1 cannot"):  # the worker's traceback comes back
+            pool.run(failing, shared, 2).wait()
+        np.testing.assert_allclose(pool.run(scaled_sum, shared, 2, factor=1.0).wait(), [4])  # still usable
+        with pytest.raises(ValueError, match="3 workers"):
+            pool.run(scaled_sum, shared, 4, factor=1.0)
+    finally:
+        pool.close()
+        shared.close()
+    with pytest.raises(ValueError):
+        WorkerPool(0)
