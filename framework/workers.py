@@ -17,6 +17,7 @@ from __future__ import annotations
 import importlib
 import logging
 import multiprocessing as mp
+import os
 import traceback
 import weakref
 from multiprocessing import shared_memory
@@ -132,6 +133,20 @@ class WorkerPool:
         for part, conn in enumerate(self._conns[: parts - 1], start=1):
             conn.send((part, task))
         return _Pending(self, parts - 1)
+
+    def cpu_seconds(self) -> float:
+        """CPU time (user + system, seconds) the workers have used so far: read from ``/proc`` on Linux,
+        0 elsewhere. The owner's ``time.process_time()`` does not include it."""
+        total = 0.0
+        tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        for proc in self._procs:
+            try:
+                with open(f"/proc/{proc.pid}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime (fields 14, 15)
+            except (OSError, ValueError, IndexError):
+                pass
+        return total
 
     def close(self) -> None:
         if self._finalizer is not None:

@@ -31,6 +31,10 @@ def test_pool_runs_parts_on_shared_arrays_and_follows_replaced_segments():
             calls = pending.wait()
             np.testing.assert_allclose(out, [x[p::3].sum() * factor for p in range(3)])
         assert calls == [3, 3]  # each worker kept its state between tasks
+        import sys
+
+        if sys.platform.startswith("linux"):  # their CPU time, which the owner's process_time() misses
+            assert pool.cpu_seconds() > 0
         with pytest.raises(WorkerError, match="part 1 cannot"):  # the worker's traceback comes back
             pool.run(failing, shared, 2).wait()
         np.testing.assert_allclose(pool.run(scaled_sum, shared, 2, factor=1.0).wait(), [4])  # still usable

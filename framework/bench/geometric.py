@@ -249,9 +249,10 @@ def run(
     calibration = {"start": calibration_ms(seed=seed)}
     for i, scan in enumerate(tqdm(scans, total=frames, desc="geometric bench", unit="frame", disable=None)):
         ref = pipe.accumulator.reference()
-        cpu0, wall0 = time.process_time(), time.perf_counter()
+        # CPU of this process and of the propagator's worker processes
+        cpu0, wall0 = time.process_time() + pipe.propagator.worker_cpu_seconds(), time.perf_counter()
         res = pipe.process(scan)
-        cpu1, wall1 = time.process_time(), time.perf_counter()
+        cpu1, wall1 = time.process_time() + pipe.propagator.worker_cpu_seconds(), time.perf_counter()
         if i < warm:
             continue
         measured += 1
@@ -398,7 +399,7 @@ def summary(figures: Dict[str, object]) -> str:
         lines.append("  propagator steps (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in steps.items()))
     if figures.get("frame_wall_ms_median", 0) > 0:
         cpu, wall = figures["frame_process_cpu_ms_median"], figures["frame_wall_ms_median"]
-        lines.append(f"  whole frame: {wall:.1f} ms wall, {cpu:.1f} ms CPU over all threads "
+        lines.append(f"  whole frame: {wall:.1f} ms wall, {cpu:.1f} ms CPU over all threads and workers "
                      f"({cpu / wall:.2f} cores busy)")
     cal = figures.get("calibration_ms") or {}
     if cal:

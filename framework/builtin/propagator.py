@@ -321,6 +321,11 @@ class RadiusVotePropagator(Propagator):
         lap("collect")
         return out
 
+    def worker_cpu_seconds(self) -> float:
+        """CPU seconds the worker processes have used so far (0 without workers; see
+        :meth:`labelprop.workers.WorkerPool.cpu_seconds`)."""
+        return self._pool.cpu_seconds() if self._pool is not None else 0.0
+
     def close(self) -> None:
         """Stop the worker processes and free the shared memory (also done when the stage is collected)."""
         if self._pool is not None:
