@@ -80,7 +80,8 @@ class RadiusVotePropagator(Propagator):
         passes), the reference and the queries in shared memory: 1 (default) runs everything in
         this process, ``n > 1`` adds ``n - 1`` worker processes, 0 one process per CPU. Results are
         identical; on 2 cores 2 workers take ~30 % off that part (docs/performance.md). Frames of
-        fewer than ``parallel_min_queries`` queries stay in this process.
+        fewer than ``parallel_min_queries`` queries stay in this process. Workers are spawned, so a
+        script that uses them needs the usual ``if __name__ == "__main__":`` guard.
 
     After each call, ``step_seconds`` holds the wall time of its steps (``lookup``: the scan's
     voxel keys and table positions, which the accumulator's insert then reuses; ``reference``,
@@ -260,9 +261,11 @@ class RadiusVotePropagator(Propagator):
         if parts > 1:
             try:
                 return self._propagate_parts(table, grid, reference, points, lookup, out, parts, lap)
-            except (OSError, WorkerError) as err:  # no shared memory, a worker that cannot start or died
+            except (OSError, RuntimeError) as err:  # no shared memory; a worker that cannot start, died or raised
+                lines = [line.strip() for line in str(err).splitlines() if line.strip()] or [type(err).__name__]
+                # a worker's traceback ends with its exception; other errors say it first
                 log.warning("propagator: %d workers failed (%s); running in this process from now on",
-                            parts, str(err).strip().splitlines()[-1])
+                            parts, lines[-1] if isinstance(err, WorkerError) else lines[0])
                 self._parallel_failed = True
                 self.close()
                 out = Propagation.unlabelled(n)
