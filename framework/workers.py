@@ -31,12 +31,19 @@ ArraySpec = Dict[str, Tuple[str, Tuple[int, ...], str]]
 """name -> (shared-memory segment name, shape, dtype string) of the arrays a task reads."""
 
 
+HEADROOM = 4
+"""A new shared segment holds this many times the requested size (see :class:`SharedArrays`)."""
+
+
 class SharedArrays:
     """Named numpy arrays in shared memory, reused across calls.
 
-    :meth:`array` returns a view of the named segment, created or replaced by a larger one (1.5x
-    headroom) when the requested size does not fit. :meth:`spec` describes the current views for
-    the workers. The segments are unlinked by :meth:`close` or when the object is collected.
+    :meth:`array` returns a view of the named segment, created or replaced by a larger one when the
+    requested size does not fit. Segments get 4x headroom: their pages cost memory only once touched,
+    and a new segment costs a page fault per page on first use (~20 ms for the 40 MB of a 1M-point
+    reference), so a reference that grows over the first frames of a sequence should not replace
+    them every frame. :meth:`spec` describes the current views for the workers. The segments are
+    unlinked by :meth:`close` or when the object is collected.
     """
 
     def __init__(self) -> None:
@@ -53,7 +60,7 @@ class SharedArrays:
         if seg is None or seg.size < nbytes:
             if seg is not None:
                 _unlink(seg)
-            seg = shared_memory.SharedMemory(create=True, size=int(nbytes * 1.5) + 4096)
+            seg = shared_memory.SharedMemory(create=True, size=nbytes * HEADROOM + 4096)
             self._segments[name] = seg
         view = np.ndarray(shape, dtype, buffer=seg.buf)
         self._views[name] = view

@@ -223,13 +223,13 @@ class RadiusVotePropagator(Propagator):
                 r2[other], r2_in[other] = self._radii(conf[other])
         # unknown or out-of-set labels (negative ones wrap to huge unsigned values: one test), and
         # confidences that cannot pass min_weight, cannot vote
-        invalid = lab.view(np.uint64) >= np.uint64(num_classes) if lab.dtype == np.int64 else (
-            (lab < 0) | (lab >= num_classes))
-        bad = np.flatnonzero(invalid)
+        invalid = lab.view(np.uint64) >= np.uint64(num_classes)
         mw = np.float32(self.min_weight)
-        low = np.flatnonzero(conf <= mw) if other is None else other[conf[other] <= mw]  # confidence-1 rows pass
-        if len(low):
-            bad = np.union1d(bad, low)
+        if other is None:
+            invalid |= conf <= mw
+        elif len(other):
+            invalid[other[conf[other] <= mw]] = True  # confidence-1 voters pass min_weight < 1
+        bad = np.flatnonzero(invalid)  # usually few (none in the oracle); half the points of sparse real scans
         r2[bad] = -1.0
         r2_in[bad] = -1.0
         lab[bad] = -1
