@@ -48,8 +48,11 @@ class SharedArrays:
 
     def __init__(self) -> None:
         self._segments: Dict[str, shared_memory.SharedMemory] = {}
+        # replaced segments: unlinked at once, but mapped until close(), because numpy views of a
+        # segment do not keep its mapping alive (reading one after the unmap would crash)
+        self._retired: List[shared_memory.SharedMemory] = []
         self._views: Dict[str, np.ndarray] = {}
-        self._finalizer = weakref.finalize(self, _unlink_all, self._segments)
+        self._finalizer = weakref.finalize(self, _unlink_all, self._segments, self._retired)
 
     def array(self, name: str, shape, dtype) -> np.ndarray:
         """A shared ``shape`` array of ``dtype`` under ``name`` (uninitialised contents)."""
@@ -59,7 +62,8 @@ class SharedArrays:
         seg = self._segments.get(name)
         if seg is None or seg.size < nbytes:
             if seg is not None:
-                _unlink(seg)
+                _unlink_name(seg)
+                self._retired.append(seg)
             seg = shared_memory.SharedMemory(create=True, size=nbytes * HEADROOM + 4096)
             self._segments[name] = seg
         view = np.ndarray(shape, dtype, buffer=seg.buf)
@@ -80,22 +84,27 @@ class SharedArrays:
         return {name: (self._segments[name].name, v.shape, v.dtype.str) for name, v in self._views.items()}
 
     def close(self) -> None:
+        """Unlink and unmap every segment: views handed out before must not be used afterwards."""
         self._views.clear()
         self._finalizer()
 
 
-def _unlink(seg: shared_memory.SharedMemory) -> None:
+def _unlink_name(seg: shared_memory.SharedMemory) -> None:
     try:
-        seg.close()
         seg.unlink()
-    except (FileNotFoundError, BufferError):
+    except FileNotFoundError:
         pass
 
 
-def _unlink_all(segments: Dict[str, shared_memory.SharedMemory]) -> None:
-    for seg in segments.values():
-        _unlink(seg)
+def _unlink_all(segments: Dict[str, shared_memory.SharedMemory], retired: List[shared_memory.SharedMemory]) -> None:
+    for seg in list(segments.values()) + retired:
+        _unlink_name(seg)
+        try:
+            seg.close()
+        except BufferError:
+            pass
     segments.clear()
+    retired.clear()
 
 
 class WorkerError(RuntimeError):
@@ -224,6 +233,7 @@ def _worker_main(conn) -> None:
             conn.send(("ok", fn(arrays, state, part, parts, **kwargs)))
         except Exception:  # reported to the owner, which raises it
             conn.send(("error", traceback.format_exc()))
+        arrays = {}  # no view outlives its call: the next call unmaps the segments the owner replaced
     for seg in attached.values():
         seg.close()
 

@@ -41,7 +41,31 @@ def test_pool_runs_parts_on_shared_arrays_and_follows_replaced_segments():
         with pytest.raises(ValueError, match="3 workers"):
             pool.run(scaled_sum, shared, 4, factor=1.0)
     finally:
+        procs = list(pool._procs)
         pool.close()
         shared.close()
+    assert len(procs) == 2 and not any(pr.is_alive() for pr in procs)
     with pytest.raises(ValueError):
         WorkerPool(0)
+
+
+def test_replaced_and_closed_segments_leave_no_shared_memory_behind():
+    """A segment replaced by a larger one while a view of it is alive, and every segment on close(),
+    are unlinked (nothing left under /dev/shm)."""
+    import os
+
+    if not os.path.isdir("/dev/shm"):
+        pytest.skip("no /dev/shm on this system")
+    shared = SharedArrays()
+    small = shared.array("a", (10,), np.float64)  # kept alive across the replacement
+    small[:] = 7.0
+    names = {shared.spec()["a"][0]}
+    shared.array("a", (10_000_000,), np.float64)  # larger than the headroom: a new segment
+    names.add(shared.spec()["a"][0])
+    assert len(names) == 2
+    assert small.sum() == 70.0  # the replaced segment stays mapped until close(): its views still read
+    assert (set(os.listdir("/dev/shm")) & {n.lstrip("/") for n in names}) == {shared.spec()["a"][0].lstrip("/")}
+    del small
+    shared.close()
+    left = {n.lstrip("/") for n in names} & set(os.listdir("/dev/shm"))
+    assert not left
