@@ -296,15 +296,24 @@ class KeyTable:
         a millisecond) makes a changed or reused buffer safe: it is looked up again.
         """
         pts = np.asarray(points, np.float32).reshape(-1, 3)
+        memo = self.remembered_lookup(pts, grid)
+        if memo is not None:
+            return memo
+        return self.remember_lookup(pts, grid, *lookup_arrays(self.layout, self.keys, pts, grid))
+
+    def remembered_lookup(self, points: np.ndarray, grid: float) -> Optional["PointLookup"]:
+        """The kept :meth:`lookup` of ``points`` ``(N, 3)`` float32, if it is still valid, else None."""
         memo = self._lookup
+        pts = np.asarray(points, np.float32).reshape(-1, 3)
         if memo is not None and memo.grid == grid and np.array_equal(memo.points, pts, equal_nan=True):
             return memo
-        rows, every = finite_rows(pts)
-        keys = self.layout.keys(voxel_coords(pts if every else take_rows(pts, rows), grid))
-        keys, order = sort_stable(keys)  # stable: a voxel's rows stay ascending
-        rows = rows[order]
-        pos, hit = self.locate(keys)
-        arrays = (pts.copy(), rows, keys, pos, hit)
+        return None
+
+    def remember_lookup(self, points: np.ndarray, grid: float, rows: np.ndarray, keys: np.ndarray,
+                        pos: np.ndarray, hit: np.ndarray) -> "PointLookup":
+        """Keep ``(rows, keys, pos, hit)``, computed by :func:`lookup_arrays` on this table's keys
+        (here or in a worker process), as the :meth:`lookup` of ``points``; returns it."""
+        arrays = (np.array(points, np.float32).reshape(-1, 3), rows, keys, pos, hit)
         for a in arrays:  # shared by the stages of a frame: nobody may change it under the others
             a.setflags(write=False)
         self._lookup = PointLookup(arrays[0], float(grid), *arrays[1:])
@@ -335,10 +344,7 @@ class KeyTable:
     def locate(self, keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """``(pos (n,) int64, hit (n,) bool)``: each key's ``searchsorted`` position (where a new key
         would be inserted) and whether the table holds it there."""
-        pos = search_sorted(self.keys, np.asarray(keys, np.int64))
-        pos_c = np.minimum(pos, max(len(self.keys) - 1, 0))
-        hit = (pos < len(self.keys)) & (self.keys[pos_c] == keys) if len(self.keys) else np.zeros(len(keys), bool)
-        return pos, hit
+        return locate_keys(self.keys, keys)
 
     def find(self, keys: np.ndarray) -> np.ndarray:
         """``(n,)`` int64 position of each key in the table, -1 when absent."""
@@ -448,6 +454,28 @@ class KeyTable:
         if (pos < 0).any():
             raise RuntimeError("KeyTable.reassign: voxel not in the table (index out of sync)")
         self.slots[pos] = slots
+
+
+def locate_keys(table_keys: np.ndarray, keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """:meth:`KeyTable.locate` on sorted ``table_keys`` ``(M,)`` int64."""
+    keys = np.asarray(keys, np.int64)
+    m = len(table_keys)
+    pos = search_sorted(table_keys, keys)
+    hit = (pos < m) & (table_keys[np.minimum(pos, max(m - 1, 0))] == keys) if m else np.zeros(len(keys), bool)
+    return pos, hit
+
+
+def lookup_arrays(layout: CellLayout, table_keys: np.ndarray, points: np.ndarray,
+                  grid: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The fields ``(rows, keys, pos, hit)`` of a :class:`PointLookup` of ``points`` ``(N, 3)`` float32
+    in a table of ``layout`` with sorted keys ``table_keys`` (see :meth:`KeyTable.lookup`)."""
+    pts = np.asarray(points, np.float32).reshape(-1, 3)
+    rows, every = finite_rows(pts)
+    keys = layout.keys(voxel_coords(pts if every else take_rows(pts, rows), grid))
+    keys, order = sort_stable(keys)  # stable: a voxel's rows stay ascending
+    rows = rows[order]
+    pos, hit = locate_keys(table_keys, keys)
+    return rows, keys, pos, hit
 
 
 @dataclass

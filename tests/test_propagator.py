@@ -437,11 +437,21 @@ def test_worker_processes_give_identical_results():
     p = make(workers=2)
     p.parallel_min_queries = 1000
     try:
+        from labelprop.geometry import lookup_arrays
+
+        table, grid = p._table(ref)
         for _ in range(2):  # the second frame reuses the worker and its shared segments
+            table._lookup = None  # as on a new frame: the worker looks the scan up
             split = p.propagate(ref, q)
             np.testing.assert_array_equal(split.labels, single.labels)
             np.testing.assert_array_equal(split.confidences, single.confidences)
-            assert {"share", "wait", "pass2"} <= set(p.step_seconds)
+            assert {"lookup", "reference", "share", "wait", "pass2"} <= set(p.step_seconds)
+            # the worker's lookup is kept for the frame's other stages (the accumulator's insert)
+            kept = table.remembered_lookup(q, grid)
+            for got, want in zip((kept.rows, kept.keys, kept.pos, kept.hit), lookup_arrays(table.layout, table.keys, q, grid)):
+                np.testing.assert_array_equal(got, want)
+        again = p.propagate(ref, q)  # the lookup already kept: no worker lookup, same result
+        np.testing.assert_array_equal(again.labels, single.labels)
         assert (single.labels >= 0).mean() > 0.5 and len(np.unique(single.labels)) >= 4
         procs = list(p._pool._procs)
         assert procs and all(pr.is_alive() for pr in procs)

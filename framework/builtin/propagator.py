@@ -43,8 +43,8 @@ import torch
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellBlock, CellDirectory, CellLayout, CellPlan, KeyTable, LabelBoxes, PointLookup, VoxelIndex, block_sq_dists,
-    cell_plan, radius_blocks, row_view, take_rows, voxel_coords,
+    CellBlock, CellDirectory, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan,
+    lookup_arrays, radius_blocks, row_view, take_rows, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Propagator, RunContext
@@ -76,8 +76,9 @@ class RadiusVotePropagator(Propagator):
     hash_cell: ``radius`` (cells of the radius) or ``search_voxel`` (cells of
         exactly ``search_voxel``, all 27 neighbours visited; slower, same result).
     max_pairs: candidate pairs per processing chunk (bounds memory).
-    workers: processes sharing the query side of each frame (the plan, label ranges and both
-        passes), the reference and the queries in shared memory: 1 (default) runs everything in
+    workers: processes sharing each frame (a worker looks the scan up while this process gathers
+        the reference; then the plan, label ranges and both passes are split), the reference and
+        the queries in shared memory: 1 (default) runs everything in
         this process, ``n > 1`` adds ``n - 1`` worker processes, 0 one process per CPU. Results are
         identical; on 2 cores 2 workers take ~30 % off that part (docs/performance.md). Frames of
         fewer than ``parallel_min_queries`` queries stay in this process. Workers are spawned, so a
@@ -85,9 +86,11 @@ class RadiusVotePropagator(Propagator):
 
     After each call, ``step_seconds`` holds the wall time of its steps (``lookup``: the scan's
     voxel keys and table positions, which the accumulator's insert then reuses; ``reference``,
-    ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``; with workers, ``share``: the
-    frame's arrays into shared memory, ``wait``: for the workers after this process's part,
-    ``collect``: the results back, the query-side steps being this process's part);
+    ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``; with workers, a worker does
+    the lookup while this process gathers the reference (``lookup`` is then the hand-over and what
+    is left to wait), ``share``: the frame's arrays into shared memory, ``wait``: for the workers
+    after this process's part, ``collect``: the results back, the query-side steps being this
+    process's part);
     ``labelprop-bench`` reports their medians.
     """
 
@@ -251,16 +254,11 @@ class RadiusVotePropagator(Propagator):
         lap = _Laps(self.step_seconds)
         C = self.context.label_set.num_classes
         table, grid = self._table(reference)
-        lookup = table.lookup(points, grid)  # the finite points in voxel-key order, with table positions
-        rows_f = lookup.rows
-        lap("lookup")
-        if not len(rows_f):
-            return out
-        parts = self.workers if (self.workers > 1 and len(rows_f) >= self.parallel_min_queries
+        parts = self.workers if (self.workers > 1 and n >= self.parallel_min_queries
                                  and not self._parallel_failed) else 1
         if parts > 1:
             try:
-                return self._propagate_parts(table, grid, reference, points, lookup, out, parts, lap)
+                return self._propagate_parts(table, grid, reference, points, out, parts, lap)
             except (OSError, RuntimeError) as err:  # no shared memory; a worker that cannot start, died or raised
                 lines = [line.strip() for line in str(err).splitlines() if line.strip()] or [type(err).__name__]
                 # a worker's traceback ends with its exception; other errors say it first
@@ -271,6 +269,11 @@ class RadiusVotePropagator(Propagator):
                 out = Propagation.unlabelled(n)
                 self.step_seconds = {}
                 lap = _Laps(self.step_seconds)
+        lookup = table.lookup(points, grid)  # the finite points in voxel-key order, with table positions
+        rows_f = lookup.rows
+        lap("lookup")
+        if not len(rows_f):
+            return out
         voters = self._sorted_reference(table, reference, C)
         lap("reference")
         queries = take_rows(points, rows_f)
@@ -278,16 +281,40 @@ class RadiusVotePropagator(Propagator):
         return out
 
     def _propagate_parts(self, table: KeyTable, grid: float, reference: ReferenceCloud, points: np.ndarray,
-                         lookup: PointLookup, out: Propagation, parts: int, lap: "_Laps") -> Propagation:
-        """The query side split over ``parts`` processes: this one does part 0, the workers the others,
-        all reading the frame's arrays from shared memory and writing their queries' results there."""
+                         out: Propagation, parts: int, lap: "_Laps") -> Propagation:
+        """The frame over ``parts`` processes, all reading its arrays from shared memory. A worker
+        looks the scan up in the table (:func:`labelprop.geometry.lookup_arrays`) while this process
+        gathers the reference; then this one does part 0 of the query side, the workers the others,
+        each writing its queries' results into shared memory."""
         if self._shared is None:
             self._shared = SharedArrays()
             self._pool = WorkerPool(self.workers - 1)
         sh = self._shared
         C = self.context.label_set.num_classes
-        self._sorted_reference(table, reference, C, shared=sh)
-        lap("reference")
+        lookup = table.remembered_lookup(points, grid)
+        pending = None
+        if lookup is None:
+            sh.put("table_keys", table.keys)
+            sh.put("points", points)
+            for name, dtype in (("lk_rows", np.int64), ("lk_keys", np.int64), ("lk_pos", np.int64), ("lk_hit", bool)):
+                sh.array(name, (len(points),), dtype)
+            pending = self._pool.run(lookup_part, sh, 2, layout=table.layout.k, grid=grid)
+            lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting (below)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # one core per process while both run
+        try:
+            self._sorted_reference(table, reference, C, shared=sh)
+            lap("reference")
+            if pending is not None:
+                (found,) = pending.wait()
+                v = sh.views()
+                lookup = table.remember_lookup(points, grid, *(v[k][:found].copy() for k in (
+                    "lk_rows", "lk_keys", "lk_pos", "lk_hit")))
+        finally:
+            torch.set_num_threads(threads)
+        lap("lookup")
+        if not len(lookup.rows):
+            return out
         directory = table.directory()
         sh.put("cell_keys", directory.cell_keys)
         sh.put("starts", directory.starts)
@@ -373,6 +400,15 @@ def usable_cpus() -> int:
     if hasattr(os, "sched_getaffinity"):
         return max(1, len(os.sched_getaffinity(0)))
     return max(1, os.cpu_count() or 1)
+
+
+def lookup_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, layout, grid: float) -> int:
+    """Worker task: the scan's lookup (:func:`labelprop.geometry.lookup_arrays`) in the frame's table,
+    into the shared ``lk_*`` arrays; returns the number of finite points (the arrays' used length)."""
+    rows, keys, pos, hit = lookup_arrays(CellLayout(tuple(layout)), arrays["table_keys"], arrays["points"], grid)
+    f = len(rows)
+    arrays["lk_rows"][:f], arrays["lk_keys"][:f], arrays["lk_pos"][:f], arrays["lk_hit"][:f] = rows, keys, pos, hit
+    return f
 
 
 def solve_queries(prop: RadiusVotePropagator, table: "_TableView", grid: float, queries: np.ndarray,
