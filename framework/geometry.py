@@ -650,12 +650,8 @@ def cell_slots(known: np.ndarray, cells: np.ndarray) -> np.ndarray:
     lo = known.min(axis=0)
     dims = known.max(axis=0) - lo + 1
     if int(np.prod(dims)) > DENSE_CELLS_MAX:
-        keys = pack_keys(known)
-        order = np.argsort(keys)
-        sk = keys[order]
-        want = pack_keys(cells)
-        at = np.minimum(np.searchsorted(sk, want), len(sk) - 1)
-        found = sk[at] == want
+        sorted_keys, order = sort_stable(pack_keys(known))
+        at, found = locate_keys(sorted_keys, pack_keys(cells))
         out[found] = order[at[found]]
         return out
     dense = np.full(int(np.prod(dims)), -1, np.int32)
@@ -795,8 +791,8 @@ class CellPlan:
         lo = np.zeros_like(self.col_lo)
         cnt = np.zeros_like(self.col_cnt)
         if len(directory.cell_keys) and len(self.cell_key):
-            i = np.minimum(np.searchsorted(directory.cell_keys, self.cell_key), len(directory.cell_keys) - 1)
-            hit = directory.cell_keys[i] == self.cell_key
+            i, hit = locate_keys(directory.cell_keys, self.cell_key)
+            i = np.minimum(i, len(directory.cell_keys) - 1)
             lo[:, 4] = np.where(hit, directory.starts[i], 0)
             cnt[:, 4] = np.where(hit, directory.starts[i + 1] - directory.starts[i], 0)
         return replace(self, col_lo=lo, col_cnt=cnt)
