@@ -14,6 +14,7 @@ this worker's (the owner does part 0 itself). Its return value (picklable, small
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import logging
 import multiprocessing as mp
@@ -171,10 +172,29 @@ class WorkerPool:
 
 
 class _Pending:
+    """The workers' answers to one :meth:`WorkerPool.run`. Use it as a context manager around the
+    owner's own part: if that part raises, the answers are still collected on the way out, so that
+    the next call's answers are its own."""
+
     def __init__(self, pool: WorkerPool, count: int) -> None:
         self.pool, self.count = pool, count
+        self._results: Optional[List[Any]] = None
+
+    def __enter__(self) -> "_Pending":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None and self._results is None:
+            try:
+                self.wait()
+            except Exception:
+                pass
+        return False
 
     def wait(self) -> List[Any]:
+        """The results in part order (collected once; later calls return them again)."""
+        if self._results is not None:
+            return self._results
         out, failure = [], None
         for conn, proc in zip(self.pool._conns[: self.count], self.pool._procs[: self.count]):
             try:
@@ -184,9 +204,24 @@ class _Pending:
             if status == "error" and failure is None:
                 failure = value
             out.append(value)
+        self._results = out
         if failure is not None:
             raise WorkerError(failure)
         return out
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """torch on one thread inside the block (the owner's share while its workers use the other cores),
+    the previous thread count restored after."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _stop(conns, procs) -> None:

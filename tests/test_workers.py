@@ -38,6 +38,12 @@ def test_pool_runs_parts_on_shared_arrays_and_follows_replaced_segments():
         with pytest.raises(WorkerError, match="part 1 cannot"):  # the worker's traceback comes back
             pool.run(failing, shared, 2).wait()
         np.testing.assert_allclose(pool.run(scaled_sum, shared, 2, factor=1.0).wait(), [4])  # still usable
+        # the owner's part raises: the workers' answers are collected on the way out, so the next run's
+        # answers are its own
+        with pytest.raises(KeyError):
+            with pool.run(scaled_sum, shared, 3, factor=1.0):
+                raise KeyError("owner part")
+        assert pool.run(scaled_sum, shared, 3, factor=1.0).wait() == [6, 5]  # not the stale [5, 4]
         with pytest.raises(ValueError, match="3 workers"):
             pool.run(scaled_sum, shared, 4, factor=1.0)
     finally:

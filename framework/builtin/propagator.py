@@ -30,7 +30,6 @@ leaves it). The other queries go through the full 27-cell blocks and a per-row
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
 import os
@@ -39,7 +38,6 @@ from dataclasses import dataclass
 from typing import Dict, Optional
 
 import numpy as np
-import torch
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
@@ -49,7 +47,7 @@ from labelprop.geometry import (
 from labelprop.registry import register
 from labelprop.stages import Propagator, RunContext
 from labelprop.types import Propagation, ReferenceCloud
-from labelprop.workers import SharedArrays, WorkerError, WorkerPool
+from labelprop.workers import SharedArrays, WorkerError, WorkerPool, one_torch_thread
 
 log = logging.getLogger(__name__)
 
@@ -291,60 +289,49 @@ class RadiusVotePropagator(Propagator):
             self._pool = WorkerPool(self.workers - 1)
         sh = self._shared
         C = self.context.label_set.num_classes
-        lookup = table.remembered_lookup(points, grid)
-        pending = None
-        if lookup is None:
-            sh.put("table_keys", table.keys)
-            sh.put("points", points)
-            for name, dtype in (("lk_rows", np.int64), ("lk_keys", np.int64), ("lk_pos", np.int64), ("lk_hit", bool)):
-                sh.array(name, (len(points),), dtype)
-            pending = self._pool.run(lookup_part, sh, 2, layout=table.layout.k, grid=grid)
-            lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting (below)
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)  # one core per process while both run
-        try:
-            self._sorted_reference(table, reference, C, shared=sh)
-            lap("reference")
-            if pending is not None:
-                (found,) = pending.wait()
+        with one_torch_thread():  # one core per process while both run
+            lookup = table.remembered_lookup(points, grid)
+            if lookup is None:
+                sh.put("table_keys", table.keys)
+                sh.put("points", points)
+                for name, dtype in (("lk_rows", np.int64), ("lk_keys", np.int64), ("lk_pos", np.int64),
+                                    ("lk_hit", bool)):
+                    sh.array(name, (len(points),), dtype)
+                with self._pool.run(lookup_part, sh, 2, layout=table.layout.k, grid=grid) as pending:
+                    lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting
+                    self._sorted_reference(table, reference, C, shared=sh)
+                    lap("reference")
+                    (found,) = pending.wait()
                 v = sh.views()
                 lookup = table.remember_lookup(points, grid, *(v[k][:found].copy() for k in (
                     "lk_rows", "lk_keys", "lk_pos", "lk_hit")))
-        finally:
-            torch.set_num_threads(threads)
-        lap("lookup")
-        if not len(lookup.rows):
-            return out
-        directory = table.directory()
-        sh.put("cell_keys", directory.cell_keys)
-        sh.put("starts", directory.starts)
-        np.take(row_view(points), lookup.rows, out=row_view(sh.array("queries", (len(lookup.rows), 3), np.float32)))
-        sh.put("keys", lookup.keys)
-        sh.put("pos", lookup.pos)
-        sh.put("rows_f", lookup.rows)
-        sh.array("out_labels", (len(points),), np.int64).fill(-1)
-        sh.array("out_conf", (len(points),), np.float32).fill(0.0)
-        lap("share")
-        params = {k: getattr(self, k) for k in ("d_p", "search_voxel", "min_weight", "kernel", "confidence",
-                                                 "hash_cell", "max_pairs")}
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)  # one core per process while the parts run
-        try:
+            else:
+                self._sorted_reference(table, reference, C, shared=sh)
+                lap("reference")
+            lap("lookup")
+            if not len(lookup.rows):
+                return out
+            directory = table.directory()
+            sh.put("cell_keys", directory.cell_keys)
+            sh.put("starts", directory.starts)
+            np.take(row_view(points), lookup.rows,
+                    out=row_view(sh.array("queries", (len(lookup.rows), 3), np.float32)))
+            sh.put("keys", lookup.keys)
+            sh.put("pos", lookup.pos)
+            sh.put("rows_f", lookup.rows)
+            sh.array("out_labels", (len(points),), np.int64).fill(-1)
+            sh.array("out_conf", (len(points),), np.float32).fill(0.0)
+            lap("share")
+            params = {k: getattr(self, k) for k in ("d_p", "search_voxel", "min_weight", "kernel", "confidence",
+                                                     "hash_cell", "max_pairs")}
             task = dict(params=params, layout=table.layout.k, grid=grid, table_size=len(table),
                         label_set=self.context.label_set)
-            pending = self._pool.run(solve_part, sh, parts, **task)
-            try:
+            with self._pool.run(solve_part, sh, parts, **task) as pending:
                 solve_part(sh.views(), {"owner": self}, 0, parts, lap=lap, **task)
-            except BaseException:
-                with contextlib.suppress(Exception):  # collect the workers' answers: the next frame's are its own
-                    pending.wait()
-                raise
-            t0 = time.perf_counter()
-            pending.wait()
-            self.step_seconds["wait"] = time.perf_counter() - t0
-            lap.last = time.perf_counter()
-        finally:
-            torch.set_num_threads(threads)
+                t0 = time.perf_counter()
+                pending.wait()
+                self.step_seconds["wait"] = time.perf_counter() - t0
+                lap.last = time.perf_counter()
         views = sh.views()
         out.labels[:] = views["out_labels"]
         out.confidences[:] = views["out_conf"]
