@@ -64,7 +64,8 @@ class PackageCopy:
 
 
 def build_pipeline(num_scans: int, seed: int):
-    """The bench's pipeline from the active copy's modules."""
+    """The bench's pipeline from the active copy's modules. Built here from the stage classes, not by
+    calling the bench, because older checkouts (the usual ``--before``) have no such function."""
     from labelprop.builtin.accumulator import VoxelWindowAccumulator
     from labelprop.builtin.clusterer import KMeansClusterer
     from labelprop.builtin.densifier import SubvoxelDensifier
@@ -130,7 +131,9 @@ def compare(before_dir: Path, after_dir: Path, args, links_dir: Path, data_dir: 
             pipes[tag] = build_pipeline(args.num_scans, args.seed)
             if tag == "after":
                 scans = load_scans(args, data_dir)
-                stages = tuple(__import__("labelprop.bench.geometric", fromlist=["GEOMETRIC"]).GEOMETRIC)
+                from labelprop.bench.geometric import GEOMETRIC  # the after copy's, while it is active
+
+                stages = tuple(GEOMETRIC)
     if len(scans) <= args.warm:
         raise SystemExit(f"{len(scans)} frames and --warm {args.warm}: nothing would be measured; "
                          "raise --frames or lower --warm")
