@@ -57,7 +57,6 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
         centres[c] = x[min(idx, r - 1)]
         np.minimum(d2, sq_dist(centres[c], buf), out=d2)
 
-    d = x.shape[1]
     xt = torch.from_numpy(np.concatenate([x.T, np.ones((1, r))]).astype(np.float32))  # (D + 1, R)
     x_sq = torch.from_numpy(xn.astype(np.float32))
     bits = max(1, (k - 1).bit_length())
