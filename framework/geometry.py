@@ -361,24 +361,8 @@ class KeyTable:
     def insert_sorted(self, keys: np.ndarray, slots: np.ndarray, pos: Optional[np.ndarray] = None) -> None:
         """:meth:`insert` for ``(n,)`` sorted new keys of this layout; ``pos`` is
         ``searchsorted(self.keys, keys)`` when the caller already has it."""
-        n = len(keys)
-        if not n:
-            return
-        if pos is None:
-            pos = np.searchsorted(self.keys, keys)
-        # keys are unique and sorted: new key i lands at pos[i] + i, the old entries fill the other
-        # places in order (np.insert's rule, with one mask for both arrays instead of one per call)
-        m = len(self.keys)
-        dest = np.asarray(pos, np.int64) + np.arange(n, dtype=np.int64)
-        old = np.ones(m + n, bool)
-        old[dest] = False
-        merged_keys = np.empty(m + n, np.int64)
-        merged_keys[dest] = keys
-        merged_keys[old] = self.keys
-        merged_slots = np.empty(m + n, np.int64)
-        merged_slots[dest] = slots
-        merged_slots[old] = self.slots
-        self.keys, self.slots = merged_keys, merged_slots
+        if len(keys):
+            self.keys, self.slots = merge_sorted(self.keys, self.slots, keys, slots, pos)
 
     def remove(self, coords: np.ndarray) -> None:
         """Delete the entries of ``(n, 3)`` voxels (absent ones are ignored)."""
@@ -454,6 +438,28 @@ class KeyTable:
         if (pos < 0).any():
             raise RuntimeError("KeyTable.reassign: voxel not in the table (index out of sync)")
         self.slots[pos] = slots
+
+
+def merge_sorted(table_keys: np.ndarray, table_slots: np.ndarray, keys: np.ndarray, slots: np.ndarray,
+                 pos: Optional[np.ndarray] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """A key table ``(M,)`` int64 sorted unique ``table_keys`` with ``table_slots`` plus ``(n,)`` new
+    sorted keys absent from it and their slots: ``(keys (M + n,), slots (M + n,))``, new arrays (the
+    inputs are left as they are). ``pos``: ``searchsorted(table_keys, keys)`` when known."""
+    n, m = len(keys), len(table_keys)
+    if pos is None:
+        pos = np.searchsorted(table_keys, keys)
+    # keys are unique and sorted: new key i lands at pos[i] + i, the old entries fill the other
+    # places in order (np.insert's rule, with one mask for both arrays instead of one per call)
+    dest = np.asarray(pos, np.int64) + np.arange(n, dtype=np.int64)
+    old = np.ones(m + n, bool)
+    old[dest] = False
+    merged_keys = np.empty(m + n, np.int64)
+    merged_keys[dest] = keys
+    merged_keys[old] = table_keys
+    merged_slots = np.empty(m + n, np.int64)
+    merged_slots[dest] = slots
+    merged_slots[old] = table_slots
+    return merged_keys, merged_slots
 
 
 def locate_keys(table_keys: np.ndarray, keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:

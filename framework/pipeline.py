@@ -19,6 +19,7 @@ generation mode.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Dict, Optional
@@ -45,6 +46,7 @@ from labelprop.types import (
     Scan,
     SegmentationScores,
 )
+from labelprop.workers import one_torch_thread
 
 log = logging.getLogger(__name__)
 
@@ -109,9 +111,13 @@ class Pipeline:
         mode: ``labelprop``, ``single_scan`` or ``pseudo_dense``.
         stages: stage kind -> instance; only the kinds the mode uses are required.
         context: label set, seed, device, given to each stage.
+        overlap: in ``labelprop`` mode, run the clusterer in a thread while this one prepares the
+            accumulator's insert (:meth:`Accumulator.prepare_insert`), when the accumulator has such
+            a step; results are the same either way. The frame's ``seconds`` then give the
+            accumulator the preparation and the clusterer the rest of the wait for it.
     """
 
-    def __init__(self, mode: str, stages: Dict[str, object], context: RunContext) -> None:
+    def __init__(self, mode: str, stages: Dict[str, object], context: RunContext, overlap: bool = True) -> None:
         if mode not in MODES:
             raise ConfigError(f"pipeline.mode={mode!r}: choose one of {', '.join(MODES)}")
         missing = [k for k in STAGES_USED[mode] if stages.get(k) is None]
@@ -119,6 +125,7 @@ class Pipeline:
             raise ConfigError(f"pipeline={mode} needs the stage(s) {', '.join(missing)}; choose them in the config")
         self.mode = mode
         self.context = context
+        self.overlap = bool(overlap)
         self.odometry: Optional[Odometry] = stages.get("odometry")  # type: ignore[assignment]
         self.accumulator: Optional[Accumulator] = stages.get("accumulator")  # type: ignore[assignment]
         self.propagator: Optional[Propagator] = stages.get("propagator")  # type: ignore[assignment]
@@ -161,6 +168,7 @@ class Pipeline:
         points_world = transform(scan.points, pose) if self.mode != "single_scan" else scan.points
         clusters = Clusters.none()
         propagation = Propagation.unlabelled(n)
+        prepared = None
 
         if self.mode == "single_scan":
             batch = PointSetBatch.from_scan(scan)
@@ -171,7 +179,7 @@ class Pipeline:
             reference = timed("accumulator", self.accumulator.reference)
             if ok and len(reference) and n:
                 propagation = timed("propagator", self.propagator.propagate, reference, points_world)
-            clusters = timed("clusterer", self.clusterer.cluster, points_world, propagation.residual)
+            clusters, prepared = self._cluster(points_world, propagation.residual, scan, pose, ok, seconds)
             batch = timed("densifier", self.densifier.densify, points_world, scan, clusters, reference)
 
         if not self.segmenter.uses_ground_truth and batch.labels is not None:
@@ -187,12 +195,55 @@ class Pipeline:
                 ins_conf = (ins_labels >= 0).astype(np.float32)
             else:
                 ins_labels, ins_conf = fused.labels, fused.confidences
-            timed("accumulator", self.accumulator.insert, points_world, ins_labels, ins_conf, scan.frame, pose, scan.intensity)
+            args = (points_world, ins_labels, ins_conf, scan.frame, pose, scan.intensity)
+            if prepared is None:
+                timed("accumulator", self.accumulator.insert, *args)
+            else:
+                timed("accumulator", lambda: self.accumulator.insert(*args, prepared=prepared))
 
         return FrameResult(
             scan=scan, pose=pose, odometry_ok=ok, odometry_message=message, points_world=points_world,
             propagation=propagation, clusters=clusters, batch=batch, scores=scores, fused=fused, seconds=seconds,
         )
+
+    def _cluster(self, points_world: np.ndarray, residual: np.ndarray, scan: Scan, pose: np.ndarray, ok: bool,
+                 seconds: Dict[str, float]):
+        """``(clusters, plan)``: the clusterer's output and the accumulator's :meth:`prepare_insert`
+        for this scan (None when there is nothing to prepare), the clusterer in a thread beside the
+        preparation. Both only read shared arrays, and both are mostly array passes that leave the
+        GIL (measured: K-means and the preparation, 20 + 18 ms in sequence, take 22-25 ms together;
+        docs/performance.md); torch keeps one thread meanwhile, as its parallel regions would wait
+        for a core the other thread holds."""
+        tick = time.perf_counter
+        acc = self.accumulator
+        if not (self.overlap and ok and len(scan) and type(acc).prepare_insert is not Accumulator.prepare_insert):
+            t0 = tick()
+            clusters = self.clusterer.cluster(points_world, residual)
+            seconds["clusterer"] = seconds.get("clusterer", 0.0) + tick() - t0
+            return clusters, None
+        box: Dict[str, object] = {}
+
+        def run() -> None:
+            try:
+                box["clusters"] = self.clusterer.cluster(points_world, residual)
+            except BaseException as err:  # re-raised in this thread
+                box["error"] = err
+
+        with one_torch_thread():
+            t0 = tick()
+            thread = threading.Thread(target=run, name="labelprop-clusterer", daemon=True)
+            thread.start()
+            try:
+                prepared = acc.prepare_insert(points_world, scan.frame, pose, scan.intensity)
+            finally:
+                t1 = tick()
+                thread.join()
+            t2 = tick()
+        if "error" in box:
+            raise box["error"]  # type: ignore[misc]
+        seconds["accumulator"] = seconds.get("accumulator", 0.0) + t1 - t0
+        seconds["clusterer"] = seconds.get("clusterer", 0.0) + t2 - t1
+        return box["clusters"], prepared
 
     def _pseudo_dense_batch(
         self, scan: Scan, points_world: np.ndarray, pose: np.ndarray, reference: ReferenceCloud

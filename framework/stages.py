@@ -10,11 +10,12 @@ Per frame the pipeline calls, in order::
     odometry.register(scan)                      -> OdometryResult
     accumulator.reference()                      -> ReferenceCloud
     propagator.propagate(reference, xyz_world)   -> Propagation
-    clusterer.cluster(xyz_world, residual)       -> Clusters
+    clusterer.cluster(xyz_world, residual)       -> Clusters   (in a thread, beside
+    accumulator.prepare_insert(xyz_world, ...)   -> plan or None when the accumulator has one)
     densifier.densify(xyz_world, scan, clusters, reference) -> PointSetBatch
     segmenter.segment(batch)                     -> SegmentationScores
     fuser.fuse(len(scan), propagation, batch, scores) -> FusedLabels
-    accumulator.insert(xyz_world, labels, confidences, frame, ...)
+    accumulator.insert(xyz_world, labels, confidences, frame, ..., [prepared=plan])
 """
 
 from __future__ import annotations
@@ -101,7 +102,20 @@ class Accumulator(Stage):
         pose: np.ndarray,
         intensity: Optional[np.ndarray] = None,
     ) -> None:
-        """Add a labelled scan (``points`` world frame ``(N, 3)`` float32) taken at ``pose``."""
+        """Add a labelled scan (``points`` world frame ``(N, 3)`` float32) taken at ``pose``.
+
+        An accumulator whose :meth:`prepare_insert` returns a plan also takes it as the keyword
+        ``prepared`` (the pipeline passes it only then)."""
+
+    def prepare_insert(
+        self, points: np.ndarray, frame: int, pose: np.ndarray, intensity: Optional[np.ndarray] = None
+    ) -> Optional[object]:
+        """Optional: the part of the next :meth:`insert` that needs no labels, computed without
+        changing the reference cloud (the frame's densifier still reads it). The pipeline calls it
+        while the clusterer runs (in another thread) and hands the result to ``insert(...,
+        prepared=plan)``. The default prepares nothing (None), and the pipeline then runs the
+        clusterer alone."""
+        return None
 
     def memory_bytes(self) -> int:
         """Bytes held by the reference cloud (for the memory benchmark)."""

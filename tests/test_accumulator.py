@@ -131,3 +131,81 @@ def test_repeated_frame_numbers_evict_only_the_oldest_scan():
     ref = acc.reference()
     assert set(np.unique(ref.labels).tolist()) == {1, 2}  # scan 0 left, scans 1 and 2 stay whole
     assert (ref.labels == 1).sum() == len(np.unique(voxel_coords(scans[1], 0.05), axis=0))
+
+
+def _state(acc: VoxelWindowAccumulator) -> list:
+    ref = acc.reference()
+    tab = acc.index.tables[next(iter(acc.index.tables))]
+    return [a.copy() for a in (ref.points, ref.labels, ref.confidences, ref.frames, ref.intensity, tab.keys, tab.slots)]
+
+
+def _labelled_scan(rng, f):
+    pts = scan(rng, n=2500, x0=0.7 * f, spread=8.0)
+    pts[:40] = [200.0, 0.0, 0.0]  # beyond max_range: never inserted
+    lab = rng.integers(-1, 19, len(pts))
+    conf = rng.uniform(0.0, 1.0, len(pts)).astype(np.float32)
+    return pts, lab, conf, rng.uniform(0, 1, len(pts)).astype(np.float32)
+
+
+def test_prepared_insert_changes_nothing_then_matches_the_plain_insert():
+    """The pipeline prepares the insert while the densifier still reads the reference: the plan leaves
+    the reference and its table as they are, and inserting with it gives exactly the plain insert's
+    rows, row order and table (overlapping scans: overwritten voxels and evictions every frame)."""
+    rng = np.random.default_rng(11)
+    plain, prepared = VoxelWindowAccumulator(num_scans=3), VoxelWindowAccumulator(num_scans=3)
+    empty = np.zeros((0, 3), np.float32)
+    for f in range(9):
+        pts, lab, conf, inten = _labelled_scan(rng, f)
+        if f == 5:  # a scan with no point in range still evicts the oldest scan
+            pts, lab, conf, inten = empty, lab[:0], conf[:0], inten[:0]
+        pose = pose_at(0.7 * f)
+        before = _state(prepared)
+        plan = prepared.prepare_insert(pts, f, pose, inten)
+        assert plan is not None
+        for a, b in zip(before, _state(prepared)):
+            np.testing.assert_array_equal(a, b)
+        plain.insert(pts, lab, conf, f, pose, inten)
+        prepared.insert(pts, lab, conf, f, pose, inten, prepared=plan)
+        for a, b in zip(_state(plain), _state(prepared)):
+            np.testing.assert_array_equal(a, b)
+        check_index(prepared)
+        assert prepared.frames_in_window == plain.frames_in_window
+
+
+def test_an_out_of_date_plan_is_not_applied():
+    rng = np.random.default_rng(12)
+    plain, acc = VoxelWindowAccumulator(num_scans=2), VoxelWindowAccumulator(num_scans=2)
+    scans = [_labelled_scan(rng, f) for f in range(4)]
+    for f in range(2):
+        pts, lab, conf, inten = scans[f]
+        plain.insert(pts, lab, conf, f, pose_at(0.7 * f), inten)
+    pts, lab, conf, inten = scans[0]
+    stale = acc.prepare_insert(pts, 0, pose_at(0.0), inten)
+    acc.insert(pts, lab, conf, 0, pose_at(0.0), inten)
+    pts, lab, conf, inten = scans[1]
+    acc.insert(pts, lab, conf, 1, pose_at(0.7), inten, prepared=stale)  # made before frame 0 went in
+    for a, b in zip(_state(plain), _state(acc)):
+        np.testing.assert_array_equal(a, b)
+    other = scans[3][0]
+    for p, frame, pose in ((other, 2, pose_at(1.4)), (scans[2][0], 3, pose_at(1.4)), (scans[2][0], 2, pose_at(9.0))):
+        wrong = acc.prepare_insert(p, frame, pose, scans[2][3])  # other points, frame or pose than inserted
+        acc2 = VoxelWindowAccumulator(num_scans=2)
+        for f in range(2):
+            acc2.insert(*scans[f][:3], f, pose_at(0.7 * f), scans[f][3])
+        acc2.insert(*scans[2][:3], 2, pose_at(1.4), scans[2][3], prepared=wrong)
+        plain2 = VoxelWindowAccumulator(num_scans=2)
+        for f in range(3):
+            plain2.insert(*scans[f][:3], f, pose_at(0.7 * f), scans[f][3])
+        for a, b in zip(_state(plain2), _state(acc2)):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_no_plan_where_the_insert_must_go_step_by_step():
+    rng = np.random.default_rng(13)
+    pts = scan(rng)
+    acc = VoxelWindowAccumulator(min_motion=1.0)
+    acc.insert(pts, np.full(len(pts), 8), np.ones(len(pts), np.float32), 0, pose_at(0.0))
+    assert acc.prepare_insert(pts, 1, pose_at(0.2)) is None  # the min-motion rule replaces the newest entry
+    assert acc.prepare_insert(pts, 1, pose_at(5.0)) is not None
+    acc.index.table((40, 40, 40))  # a table of another cell size is updated by coordinates
+    assert acc.prepare_insert(pts, 1, pose_at(5.0)) is None

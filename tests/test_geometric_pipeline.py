@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from labelprop.builtin import (
     DatasetPoses, GroundTruthSegmenter, KissIcpOdometry, KMeansClusterer, NetworkOverrideFuser,
@@ -17,13 +18,13 @@ from labelprop.types import OdometryResult, Scan
 LS = load_label_set("semantickitti")
 
 
-def pipeline(odometry=None, **acc) -> Pipeline:
+def pipeline(odometry=None, overlap=True, clusterer=None, **acc) -> Pipeline:
     stages = dict(
         odometry=odometry or DatasetPoses(), accumulator=VoxelWindowAccumulator(**acc),
-        propagator=RadiusVotePropagator(), clusterer=KMeansClusterer(), densifier=SubvoxelDensifier(),
+        propagator=RadiusVotePropagator(), clusterer=clusterer or KMeansClusterer(), densifier=SubvoxelDensifier(),
         segmenter=GroundTruthSegmenter(), fuser=NetworkOverrideFuser(),
     )
-    return Pipeline("labelprop", stages, RunContext(label_set=LS, seed=0))
+    return Pipeline("labelprop", stages, RunContext(label_set=LS, seed=0), overlap=overlap)
 
 
 def test_real_scans_ground_truth_propagation_accuracy(real_kitti):
@@ -142,3 +143,30 @@ def test_kiss_icp_odometry_in_the_pipeline_labels_every_point(real_kitti):
         assert res.odometry_ok and len(res.fused.labels) == len(res.scan)
     known = res.scan.labels >= 0
     assert (res.fused.labels[known] == res.scan.labels[known]).mean() > 0.95
+
+
+def test_clusterer_beside_the_insert_preparation_changes_no_result():
+    """``overlap`` (the default) runs the clusterer in a thread while the accumulator prepares its
+    insert: every frame's propagation, clusters and fused labels are those of the plain order, the
+    reference ends the same, and the frame's seconds still name both stages."""
+    together, alone = pipeline(num_scans=3), pipeline(num_scans=3, overlap=False)
+    for scan in street(frames=6, n=6000, seed=3):
+        a, b = together.process(scan), alone.process(scan)
+        np.testing.assert_array_equal(a.propagation.labels, b.propagation.labels)
+        np.testing.assert_array_equal(a.clusters.cluster_id, b.clusters.cluster_id)
+        np.testing.assert_array_equal(a.fused.labels, b.fused.labels)
+        assert {"accumulator", "clusterer"} <= set(a.seconds) and {"accumulator", "clusterer"} <= set(b.seconds)
+    ra, rb = together.accumulator.reference(), alone.accumulator.reference()
+    np.testing.assert_array_equal(ra.points, rb.points)
+    np.testing.assert_array_equal(ra.labels, rb.labels)
+
+
+class BrokenClusterer(KMeansClusterer):
+    def cluster(self, points, residual):
+        raise ValueError("clusterer broke on purpose")
+
+
+def test_an_error_in_the_clusterer_thread_reaches_the_caller():
+    pl = pipeline(clusterer=BrokenClusterer())
+    with pytest.raises(ValueError, match="on purpose"):
+        pl.process(street(frames=1)[0])

@@ -35,4 +35,4 @@ def build_pipeline(cfg: DictConfig, label_set: Any) -> Pipeline:
     if mode not in STAGES_USED:
         raise ConfigError(f"pipeline.mode={mode!r}: choose one of {', '.join(STAGES_USED)}")
     context = RunContext(label_set=label_set, seed=int(cfg.seed))
-    return Pipeline(mode, build_stages(cfg, mode), context)
+    return Pipeline(mode, build_stages(cfg, mode), context, overlap=bool(cfg.pipeline.get("overlap", True)))

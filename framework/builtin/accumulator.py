@@ -27,7 +27,9 @@ from typing import Deque, Optional, Tuple
 import numpy as np
 
 from labelprop.errors import ConfigError, DataError
-from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, row_view, run_starts, take_rows, voxel_coords
+from labelprop.geometry import (
+    CellLayout, KeyTable, VoxelIndex, merge_sorted, row_view, run_starts, take_rows, voxel_coords,
+)
 from labelprop.registry import register
 from labelprop.stages import Accumulator
 from labelprop.types import ReferenceCloud
@@ -95,6 +97,7 @@ class VoxelWindowAccumulator(Accumulator):
         self._keys = np.zeros(0, np.int64)  # each row's key in the primary table's layout
         self._seq = np.zeros(0, np.int64)  # each row's window entry (its _Entry.seq)
         self._next_seq = 0
+        self._version = getattr(self, "_version", -1) + 1  # changes with every insert and reset (InsertPlan.matches)
         self._entries: Deque[_Entry] = deque()
         self.index = VoxelIndex(self.grid_size, self._live_coords)
         k = self.index.cells_for([self.index_cell] * 3)
@@ -136,6 +139,24 @@ class VoxelWindowAccumulator(Accumulator):
         return arrays + self.index.nbytes
 
     # ----------------------------------------------------------------------------------
+    def prepare_insert(
+        self, points: np.ndarray, frame: int, pose: np.ndarray, intensity: Optional[np.ndarray] = None
+    ) -> Optional["InsertPlan"]:
+        """The label-free part of inserting ``points`` ``(N, 3)`` float32 (world frame) and of the
+        eviction that follows: which voxels are kept and where their rows go, which rows leave the
+        window, and the primary key table after both (built in new arrays). Nothing changes: the
+        reference stays valid for this frame's other stages. The pipeline runs this beside the
+        clusterer; :meth:`insert` with ``prepared=`` the plan then only writes the rows.
+
+        Returns None when the plan cannot be made ahead (the min-motion rule replaces the newest
+        entry, or a stage asked for key tables of other cell sizes): :meth:`insert` then does
+        every step itself."""
+        points = np.asarray(points, np.float32).reshape(-1, 3)
+        pose = np.asarray(pose, np.float64)
+        if pose.shape != (4, 4) or not np.isfinite(pose).all():
+            return None  # insert raises the error
+        return self._plan(points, int(frame), pose)
+
     def insert(
         self,
         points: np.ndarray,
@@ -144,9 +165,12 @@ class VoxelWindowAccumulator(Accumulator):
         frame: int,
         pose: np.ndarray,
         intensity: Optional[np.ndarray] = None,
+        prepared: Optional["InsertPlan"] = None,
     ) -> None:
         """Insert one scan. ``points`` ``(N, 3)`` world frame, ``labels`` ``(N,)`` int64,
-        ``confidences`` ``(N,)`` in [0, 1], ``pose`` ``(4, 4)`` world <- lidar."""
+        ``confidences`` ``(N,)`` in [0, 1], ``pose`` ``(4, 4)`` world <- lidar. ``prepared``: this
+        scan's :meth:`prepare_insert`, used when nothing has changed since (same points, frame and
+        pose, no insert in between), else computed again."""
         points = np.asarray(points, np.float32).reshape(-1, 3)
         n = len(points)
         labels = np.asarray(labels, np.int64).reshape(-1)
@@ -159,8 +183,25 @@ class VoxelWindowAccumulator(Accumulator):
         pose = np.asarray(pose, np.float64)
         if pose.shape != (4, 4) or not np.isfinite(pose).all():
             raise DataError(f"accumulator.insert(frame {frame}): pose must be a finite (4, 4) matrix")
-        centre = pose[:3, 3]
-        d = points - centre.astype(np.float32)  # float32: the 75 m test needs no more
+        plan = prepared if (prepared is not None and len(self.index.tables) == 1
+                            and prepared.matches(self._version, points, int(frame), pose)) else None
+        if prepared is not None and plan is None:
+            log.debug("frame %s: the prepared insert is out of date; computing it again", frame)
+        if plan is None:
+            plan = self._plan(points, int(frame), pose)
+        if plan is None:
+            self._insert_in_steps(points, labels, confidences, int(frame), pose, intensity)
+        else:
+            self._commit(plan, points, labels, confidences, intensity)
+        self._version += 1
+
+    def _kept_voxels(self, points: np.ndarray, pose: np.ndarray, frame: int):
+        """The scan's voxels to insert: ``(lookup, rows, keys, pos, hit)``, one per voxel (its first
+        point), points beyond ``max_range`` and non-finite ones left out; ``rows`` ``(k,)`` int64 scan
+        rows, ``keys`` ``(k,)`` sorted primary-table keys, ``pos``/``hit`` their table positions
+        (:class:`~labelprop.geometry.PointLookup`; computed by the propagator for this frame when
+        the table has not changed since). None when no point is kept."""
+        d = points - pose[:3, 3].astype(np.float32)  # float32: the 75 m test needs no more
         r2 = np.einsum("ij,ij->i", d, d)
         keep = r2 <= np.float32(self.max_range**2)  # False for NaN / inf coordinates too
         unsure = np.flatnonzero(~np.isfinite(r2))
@@ -168,31 +209,137 @@ class VoxelWindowAccumulator(Accumulator):
             bad = int((~np.isfinite(points[unsure]).all(axis=1)).sum())
             if bad:
                 log.warning("frame %s: %d non-finite points not inserted into the reference", frame, bad)
+        if not keep.any():
+            return None
+        lookup = self._primary.lookup(points, self.grid_size)
+        sel = np.flatnonzero(keep[lookup.rows])  # positions in the lookup of the points in range
+        keys = lookup.keys[sel]
+        first = run_starts(keys)  # the first row of each voxel wins
+        sel, keys = sel[first], keys[first]
+        return lookup, lookup.rows[sel], keys, lookup.pos[sel], lookup.hit[sel]
 
-        # window bookkeeping: the min-motion rule replaces the newest entry
-        anchor = centre.copy()
+    def _plan(self, points: np.ndarray, frame: int, pose: np.ndarray) -> Optional["InsertPlan"]:
+        """:meth:`prepare_insert` on checked arrays."""
+        if len(self.index.tables) > 1:
+            return None
+        if self.min_motion > 0 and self._entries and np.linalg.norm(pose[:3, 3] - self._entries[-1].anchor) < self.min_motion:
+            return None
+        tab = self._primary
+        m = self._m
+        kept = self._kept_voxels(points, pose, frame)
+        if kept is None:
+            lookup_points = np.array(points, np.float32)
+            rows = keys = pos = slots = np.zeros(0, np.int64)
+            old = np.zeros(0, bool)
+        else:
+            lookup, rows, keys, pos, old = kept
+            lookup_points = lookup.points
+            slots = np.empty(len(keys), np.int64)
+            slots[old] = tab.slots[pos[old]]
+        new = ~old
+        n_new = int(new.sum())
+        slots[new] = np.arange(m, m + n_new)
+        evicted = self._entries[0] if len(self._entries) >= self.num_scans else None
+        if len(self._entries) > self.num_scans:
+            return None  # more than one entry to evict (cannot happen through insert)
+        # the primary table after the insert (new voxels merged in), as KeyTable.insert_sorted does it
+        table_keys, table_slots = merge_sorted(tab.keys, tab.slots, keys[new], slots[new], pos[new])
+        m_all = m + n_new
+        holes = movers = np.zeros(0, np.int64)
+        new_m = m_all
+        if evicted is not None:
+            # the rows the leaving entry still owns after this insert (the voxels it overwrites change
+            # hands), then the swap-remove: the tail rows that stay fill the holes
+            dead = np.flatnonzero(self._seq[:m] == evicted.seq)
+            taken = np.zeros(m, bool)
+            taken[slots[old]] = True
+            dead = dead[~taken[dead]]
+            new_m = m_all - len(dead)
+            tail_dead = np.zeros(m_all - new_m, bool)
+            tail_dead[dead[dead >= new_m] - new_m] = True
+            movers = np.arange(new_m, m_all)[~tail_dead]
+            holes = dead[dead < new_m]
+            # each row's table position (one scatter): the movers' entries re-pointed at their holes,
+            # the dead rows' entries deleted, without searching the table for their keys
+            table_pos = np.empty(m_all, np.int64)
+            table_pos[table_slots] = np.arange(m_all, dtype=np.int64)
+            table_slots[table_pos[movers]] = holes
+            alive = np.ones(m_all, bool)
+            alive[table_pos[dead]] = False
+            table_keys, table_slots = table_keys[alive], table_slots[alive]
+        return InsertPlan(
+            version=self._version, points=lookup_points, frame=frame, pose=pose.copy(), rows=rows, keys=keys,
+            slots=slots, old=old, n_new=n_new, evicted=evicted, holes=holes, movers=movers, new_m=new_m,
+            table_keys=table_keys, table_slots=table_slots,
+        )
+
+    def _row_values(self, labels: np.ndarray, confidences: np.ndarray, rows: np.ndarray):
+        """Labels ``(k,)`` int64 (-1 for unknown) and confidences ``(k,)`` float32 in [0, 1] (0 where
+        unknown) of the inserted ``rows``."""
+        lab = labels[rows]
+        cf = np.nan_to_num(confidences[rows], nan=0.0, posinf=1.0, neginf=0.0).clip(0.0, 1.0)
+        cf[lab < 0] = 0.0
+        lab[lab < 0] = -1
+        return lab, cf
+
+    def _write_rows(self, slots: np.ndarray, points: np.ndarray, rows: np.ndarray, labels: np.ndarray,
+                    confidences: np.ndarray, frame: int, intensity: Optional[np.ndarray], keys: np.ndarray,
+                    seq: int) -> None:
+        """The scan's ``rows`` into the row arrays at ``slots`` (existing voxels overwritten in place)."""
+        lab, cf = self._row_values(labels, confidences, rows)
+        row_view(self._xyz)[slots] = row_view(np.ascontiguousarray(points))[rows]
+        self._labels[slots] = lab
+        self._conf[slots] = cf
+        self._frames[slots] = int(frame)
+        self._intensity[slots] = 0.0 if intensity is None else np.asarray(intensity, np.float32)[rows]
+        self._keys[slots] = keys
+        self._seq[slots] = seq
+
+    def _move_rows(self, holes: np.ndarray, movers: np.ndarray) -> None:
+        """Row ``movers[i]`` into row ``holes[i]``, in every row array."""
+        if len(holes):
+            for name in self._ROW_ARRAYS:
+                arr = getattr(self, name)
+                arr = row_view(arr) if arr.ndim == 2 else arr
+                arr[holes] = arr[movers]
+
+    def _new_entry(self, frame: int, anchor: np.ndarray) -> _Entry:
         seq = self._next_seq
         self._next_seq += 1
+        return _Entry(int(frame), anchor, seq)
+
+    def _commit(self, plan: "InsertPlan", points: np.ndarray, labels: np.ndarray, confidences: np.ndarray,
+                intensity: Optional[np.ndarray]) -> None:
+        """Apply a plan: the rows written, the leaving entry's rows swap-removed, the table replaced."""
+        entry = self._new_entry(plan.frame, plan.pose[:3, 3].copy())
+        self._grow(self._m + plan.n_new)
+        if len(plan.rows):
+            self._write_rows(plan.slots, points, plan.rows, labels, confidences, plan.frame, intensity, plan.keys,
+                             entry.seq)
+        self._move_rows(plan.holes, plan.movers)
+        self._primary.keys, self._primary.slots = plan.table_keys, plan.table_slots
+        self._m = plan.new_m
+        self._entries.append(entry)
+        if plan.evicted is not None:
+            self._entries.popleft()
+
+    def _insert_in_steps(self, points: np.ndarray, labels: np.ndarray, confidences: np.ndarray, frame: int,
+                         pose: np.ndarray, intensity: Optional[np.ndarray]) -> None:
+        """The insert without a plan (min-motion replacement, or key tables of other sizes to keep):
+        each step on the live arrays and every table."""
+        centre = pose[:3, 3]
+        # window bookkeeping: the min-motion rule replaces the newest entry
+        anchor = centre.copy()
         if self.min_motion > 0 and self._entries:
             last = self._entries[-1]
             if np.linalg.norm(centre - last.anchor) < self.min_motion:
                 self._evict(self._entries.pop())
                 anchor = last.anchor
-
-        if keep.any():
+        entry = self._new_entry(frame, anchor)
+        kept = self._kept_voxels(points, pose, frame)
+        if kept is not None:
             tab = self._primary
-            # the finite points in voxel-key order with their table positions (computed by the propagator
-            # for this frame when the table has not changed since); the first row of each voxel wins
-            lookup = tab.lookup(points, self.grid_size)
-            sel = np.flatnonzero(keep[lookup.rows])  # positions in the lookup of the points in range
-            keys = lookup.keys[sel]
-            first = run_starts(keys)
-            sel, keys = sel[first], keys[first]
-            rows, pos, old = lookup.rows[sel], lookup.pos[sel], lookup.hit[sel]
-            lab = labels[rows]
-            cf = np.nan_to_num(confidences[rows], nan=0.0, posinf=1.0, neginf=0.0).clip(0.0, 1.0)
-            cf[lab < 0] = 0.0
-            lab[lab < 0] = -1
+            _, rows, keys, pos, old = kept
             new = ~old  # positions double as the merge positions of the new voxels
             slots = np.empty(len(keys), np.int64)
             slots[old] = tab.slots[pos[old]]
@@ -200,16 +347,10 @@ class VoxelWindowAccumulator(Accumulator):
             self._grow(self._m + n_new)
             slots[new] = np.arange(self._m, self._m + n_new)
             self._m += n_new
-            row_view(self._xyz)[slots] = row_view(np.ascontiguousarray(points))[rows]
-            self._labels[slots] = lab
-            self._conf[slots] = cf
-            self._frames[slots] = int(frame)
-            self._intensity[slots] = 0.0 if intensity is None else np.asarray(intensity, np.float32)[rows]
-            self._keys[slots] = keys
-            self._seq[slots] = seq
+            self._write_rows(slots, points, rows, labels, confidences, frame, intensity, keys, entry.seq)
             self.index.insert(lambda: voxel_coords(take_rows(points, rows[new]), self.grid_size), slots[new],
                               known=tab, keys=keys[new], pos=pos[new])
-        self._entries.append(_Entry(int(frame), anchor, seq))
+        self._entries.append(entry)
         while len(self._entries) > self.num_scans:
             self._evict(self._entries.popleft())
 
@@ -235,12 +376,44 @@ class VoxelWindowAccumulator(Accumulator):
         # the other tables (a stage asked for another cell size) by coordinates, read before the rows move
         self.index.remove(lambda: voxel_coords(self._xyz[dead], self.grid_size), known=tab, pos=table_pos[dead])
         if len(holes):
-            for name in self._ROW_ARRAYS:
-                arr = getattr(self, name)
-                arr = row_view(arr) if arr.ndim == 2 else arr
-                arr[holes] = arr[movers]
+            self._move_rows(holes, movers)
             self.index.reassign(lambda: voxel_coords(self._xyz[holes], self.grid_size), holes, known=tab)
         self._m = new_m
+
+
+@dataclass
+class InsertPlan:
+    """The label-free part of one :meth:`VoxelWindowAccumulator.insert` (see ``prepare_insert``).
+
+    ``version``, ``points`` (a copy, ``(N, 3)`` float32), ``frame`` and ``pose`` identify the state
+    and the scan it was made for. ``rows`` ``(k,)`` int64 scan rows kept (one per voxel), ``keys``
+    ``(k,)`` int64 their sorted voxel keys, ``slots`` ``(k,)`` int64 the row each is written to
+    (existing voxels: their row; new ones: appended), ``old`` ``(k,)`` bool existing voxels,
+    ``n_new`` their complement's count; ``evicted``: the entry that leaves the window (or None),
+    ``holes``/``movers`` ``(e,)`` int64 the swap-remove of its rows (row ``movers[i]`` into
+    ``holes[i]``), ``new_m`` the row count after; ``table_keys``/``table_slots`` ``(new_m,)``
+    int64 the primary table after the insert and the eviction."""
+
+    version: int
+    points: np.ndarray
+    frame: int
+    pose: np.ndarray
+    rows: np.ndarray
+    keys: np.ndarray
+    slots: np.ndarray
+    old: np.ndarray
+    n_new: int
+    evicted: Optional[_Entry]
+    holes: np.ndarray
+    movers: np.ndarray
+    new_m: int
+    table_keys: np.ndarray
+    table_slots: np.ndarray
+
+    def matches(self, version: int, points: np.ndarray, frame: int, pose: np.ndarray) -> bool:
+        """True when made for this scan (equal points, frame and pose) on the accumulator's current state."""
+        return (version == self.version and frame == self.frame and np.array_equal(pose, self.pose)
+                and np.array_equal(points, self.points, equal_nan=True))
 
 
 def layout_for(grid: float, cell: float) -> CellLayout:
