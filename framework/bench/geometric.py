@@ -205,6 +205,7 @@ def run(
     seed: int = 0,
     sensor: Optional[str] = "hdl64",
     workers: int = 1,
+    overlap: bool = True,
 ) -> Dict[str, object]:
     """Run the benchmark; returns (and writes to ``out_dir/geometric.json``) the figures.
 
@@ -212,7 +213,8 @@ def run(
     simulator with ``sensor`` (scene seed ``seed + 1``), else (``sensor=None``)
     from :func:`synthetic_street`. Stage times are medians over the frames after
     the window holds ``num_scans`` scans (all frames after the first when the run
-    is shorter). ``workers``: the propagator's processes (``propagator.workers``)."""
+    is shorter). ``workers``: the propagator's processes (``propagator.workers``); ``overlap``: the
+    clusterer beside the insert's preparation (``pipeline.overlap``)."""
     ls = load_label_set("semantickitti")
     ctx = RunContext(label_set=ls, seed=seed)
     stages = dict(
@@ -220,7 +222,7 @@ def run(
         propagator=RadiusVotePropagator(workers=workers), clusterer=KMeansClusterer(), densifier=SubvoxelDensifier(),
         segmenter=GroundTruthSegmenter(), fuser=NetworkOverrideFuser(),
     )
-    pipe = Pipeline("labelprop", stages, ctx)
+    pipe = Pipeline("labelprop", stages, ctx, overlap=overlap)
     if sequence_root:
         scans, source = _dataset_scans(sequence_root, frames), str(sequence_root)
     elif sensor:
@@ -325,6 +327,7 @@ def run(
     figures: Dict[str, object] = {
         "source": source,
         "propagator_workers": pipe.propagator.workers,
+        "pipeline_overlap": pipe.overlap,
         "frames_measured": measured,
         "num_scans": num_scans,
         "points_per_scan_median": float(np.median(sizes)) if sizes else 0.0,
@@ -390,7 +393,8 @@ def summary(figures: Dict[str, object]) -> str:
     total = figures["geometric_total_ms_median"]
     lines = [f"geometric stages on {figures['source']} ({figures['frames_measured']} frames measured, "
              f"{figures['points_per_scan_median']:.0f} points per scan, reference {figures['reference_points_median']:.0f}, "
-             f"propagator workers {figures.get('propagator_workers', 1)}):"]
+             f"propagator workers {figures.get('propagator_workers', 1)}, "
+             f"overlap {'on' if figures.get('pipeline_overlap', False) else 'off'}):"]
     lines += [f"  {k:<12s} {v:8.1f} ms" for k, v in ms.items()]
     verdict = "met" if total <= GOAL_MS else f"NOT met, {total / GOAL_MS:.1f}x over"
     lines.append(f"  {'total':<12s} {total:8.1f} ms   (goal {GOAL_MS:.0f} ms: {verdict})")
