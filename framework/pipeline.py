@@ -19,7 +19,6 @@ generation mode.
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from dataclasses import dataclass, field
 from typing import Dict, Optional
@@ -46,7 +45,7 @@ from labelprop.types import (
     Scan,
     SegmentationScores,
 )
-from labelprop.workers import one_torch_thread
+from labelprop.workers import InThread, one_torch_thread
 
 log = logging.getLogger(__name__)
 
@@ -221,29 +220,18 @@ class Pipeline:
             clusters = self.clusterer.cluster(points_world, residual)
             seconds["clusterer"] = seconds.get("clusterer", 0.0) + tick() - t0
             return clusters, None
-        box: Dict[str, object] = {}
-
-        def run() -> None:
-            try:
-                box["clusters"] = self.clusterer.cluster(points_world, residual)
-            except BaseException as err:  # re-raised in this thread
-                box["error"] = err
-
         with one_torch_thread():
             t0 = tick()
-            thread = threading.Thread(target=run, name="labelprop-clusterer", daemon=True)
-            thread.start()
+            job = InThread(lambda: self.clusterer.cluster(points_world, residual), name="labelprop-clusterer")
             try:
                 prepared = acc.prepare_insert(points_world, scan.frame, pose, scan.intensity)
             finally:
                 t1 = tick()
-                thread.join()
+                clusters = job.result()
             t2 = tick()
-        if "error" in box:
-            raise box["error"]  # type: ignore[misc]
         seconds["accumulator"] = seconds.get("accumulator", 0.0) + t1 - t0
         seconds["clusterer"] = seconds.get("clusterer", 0.0) + t2 - t1
-        return box["clusters"], prepared
+        return clusters, prepared
 
     def _pseudo_dense_batch(
         self, scan: Scan, points_world: np.ndarray, pose: np.ndarray, reference: ReferenceCloud

@@ -19,6 +19,7 @@ import importlib
 import logging
 import multiprocessing as mp
 import os
+import threading
 import traceback
 import weakref
 from multiprocessing import shared_memory
@@ -222,6 +223,33 @@ def one_torch_thread():
         yield
     finally:
         torch.set_num_threads(threads)
+
+
+class InThread:
+    """``fn()`` started in a thread of this process; :meth:`result` waits for it and returns its value
+    or raises its exception here.
+
+    For two halves of a stage that only read shared arrays and are mostly numpy or torch passes over
+    large arrays, which release the GIL: the caller runs one half while the thread runs the other
+    (under :func:`one_torch_thread`, as torch's parallel regions would wait for a core the other
+    thread holds). Small-array work holds the GIL and gains nothing (docs/performance.md)."""
+
+    def __init__(self, fn: Callable[[], Any], name: str = "labelprop-half") -> None:
+        self._box: Dict[str, Any] = {}
+        self._thread = threading.Thread(target=self._run, args=(fn,), name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self, fn: Callable[[], Any]) -> None:
+        try:
+            self._box["value"] = fn()
+        except BaseException as err:  # re-raised by result(), in the caller's thread
+            self._box["error"] = err
+
+    def result(self) -> Any:
+        self._thread.join()
+        if "error" in self._box:
+            raise self._box["error"]
+        return self._box["value"]
 
 
 def _stop(conns, procs) -> None:

@@ -132,3 +132,28 @@ def test_cell_slots_finds_each_known_cell_on_the_dense_and_the_sorted_path(monke
     monkeypatch.setattr(geometry, "DENSE_CELLS_MAX", 10)
     np.testing.assert_array_equal(geometry.cell_slots(known, queries), want)
     assert geometry.cell_slots(known[:0], queries).tolist() == [-1] * len(queries)
+
+
+def test_the_threaded_split_of_the_reference_side_changes_no_point_set(monkeypatch):
+    """A thread gathers the reference points of the first selected voxels while this one takes the
+    current points and the rest: wherever the split falls (inside a set too), every array of the batch
+    is the one-thread result, in the same order."""
+    import labelprop.builtin.densifier as densifier
+
+    rng = np.random.default_rng(5)
+    ref_pts = rng.uniform(-12, 12, size=(30000, 3)).astype(np.float32)
+    acc = VoxelWindowAccumulator(max_range=1e3)
+    acc.insert(ref_pts, rng.integers(0, 19, len(ref_pts)), np.ones(len(ref_pts), np.float32), 0, np.eye(4),
+               rng.uniform(0, 1, len(ref_pts)).astype(np.float32))
+    cur = rng.uniform(-12, 12, size=(4000, 3)).astype(np.float32)
+    scan = Scan(points=cur, labels=rng.integers(0, 19, len(cur)), intensity=rng.uniform(0, 1, len(cur)).astype(np.float32))
+    residual = np.flatnonzero(rng.random(len(cur)) < 0.3)
+    clusters = Clusters(residual, rng.integers(0, 6, len(residual)), 6)
+    batches = []
+    for share in (0.0, 0.37, 0.7, 1.0):
+        monkeypatch.setattr(densifier, "REFERENCE_IN_THREAD", share)
+        batches.append(make().densify(cur, scan, clusters, acc.reference()))
+    assert (batches[0].reference_index >= 0).sum() > 1000  # reference points on both sides of every split
+    for other in batches[1:]:
+        for field in ("points", "lengths", "intensity", "labels", "scan_index", "reference_index", "is_current"):
+            np.testing.assert_array_equal(getattr(other, field), getattr(batches[0], field))

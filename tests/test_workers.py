@@ -75,3 +75,15 @@ def test_replaced_and_closed_segments_leave_no_shared_memory_behind():
     shared.close()
     left = {n.lstrip("/") for n in names} & set(os.listdir("/dev/shm"))
     assert not left
+
+
+def test_in_thread_returns_the_value_and_raises_the_error_of_its_function():
+    from labelprop.workers import InThread
+
+    assert InThread(lambda: sum(range(10))).result() == 45
+
+    def broken():
+        raise KeyError("half failed")
+
+    with pytest.raises(KeyError, match="half failed"):
+        InThread(broken).result()

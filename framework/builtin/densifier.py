@@ -12,6 +12,10 @@ Each cluster's point set is every current point in its selected voxels
 (``context_current``; the paper's "contextual points inferred via the label
 propagation module") followed by every reference point in them. With
 ``context_current=False`` only the cluster's own residual points are taken.
+
+The reference points of the first ``REFERENCE_IN_THREAD`` of the selected voxels are gathered in a
+second thread while this one takes the current points and the other reference points (both only
+read; the batch is the same as in one thread, docs/performance.md).
 """
 
 from __future__ import annotations
@@ -29,8 +33,13 @@ from labelprop.geometry import (
 from labelprop.registry import register
 from labelprop.stages import Densifier
 from labelprop.types import Clusters, PointSetBatch, ReferenceCloud, Scan
+from labelprop.workers import InThread, one_torch_thread
 
 log = logging.getLogger(__name__)
+
+REFERENCE_IN_THREAD = 0.7
+"""Share of the selected voxels whose reference points a second thread gathers while this one takes the
+current points and the rest (the reference side costs ~2.3x the current side on the simulated drive)."""
 
 _BITS = np.array([[bx, by, bz] for bx in (0, 1) for by in (0, 1) for bz in (0, 1)], np.int64)  # (8, 3)
 
@@ -146,54 +155,65 @@ class SubvoxelDensifier(Densifier):
         # the distinct selected voxels (clusters share neighbour voxels): each is looked up once
         sel_keys = pack_keys(sel_cells)
         uniq, first, inv = unique_first_inverse(sel_keys)
-        # current points
-        if self.context_current:
-            finite, every = finite_rows(points)
-            cur_cells = self._voxelise(points if every else take_rows(points, finite), index, with_sub=False)[0]
-            slot = cell_slots(sel_cells[first], cur_cells)  # each point's selected voxel (uniq order) or -1
-            hit = np.flatnonzero(slot >= 0)
-            slot = slot[hit]
-            grouped = hit[argsort_stable(slot)]  # ascending rows inside each voxel
-            n_u = np.bincount(slot, minlength=len(uniq))
-            cnt = n_u[inv]
-            cur_rows = finite[grouped[expand_ranges((np.cumsum(n_u) - n_u)[inv], cnt)]]
-            cur_set = np.repeat(set_of_sel, cnt)
-        else:
-            o = argsort_stable(clusters.cluster_id)
-            cur_rows, cur_set = pidx[o], clusters.cluster_id[o]
-        # reference points
-        rows_u, rcnt_u = self._reference_rows(reference, sel_cells[first])
-        rcnt = rcnt_u[inv]
-        ref_rows = rows_u[expand_ranges((np.cumsum(rcnt_u) - rcnt_u)[inv], rcnt)]
-        ref_set = np.repeat(set_of_sel, rcnt)
 
-        n_cur = np.bincount(cur_set, minlength=b)
-        n_ref = np.bincount(ref_set, minlength=b)
-        lengths = n_cur + n_ref
-        # both streams are grouped by set (ascending): each output array is the sets' slices of the two
-        # streams in turn, [current of set 0, reference of set 0, current of set 1, ...], copied as blocks
-        cur_b, ref_b = np.r_[0, np.cumsum(n_cur)].tolist(), np.r_[0, np.cumsum(n_ref)].tolist()
+        def current_stream():  # the current points of the selected voxels, grouped by set
+            if self.context_current:
+                finite, every = finite_rows(points)
+                cur_cells = self._voxelise(points if every else take_rows(points, finite), index, with_sub=False)[0]
+                slot = cell_slots(sel_cells[first], cur_cells)  # each point's selected voxel (uniq order) or -1
+                hit = np.flatnonzero(slot >= 0)
+                slot = slot[hit]
+                grouped = hit[argsort_stable(slot)]  # ascending rows inside each voxel
+                n_u = np.bincount(slot, minlength=len(uniq))
+                cnt = n_u[inv]
+                rows = finite[grouped[expand_ranges((np.cumsum(n_u) - n_u)[inv], cnt)]]
+                sets = np.repeat(set_of_sel, cnt)
+            else:
+                o = argsort_stable(clusters.cluster_id)
+                rows, sets = pidx[o], clusters.cluster_id[o]
+            labels = (scan.labels[rows].astype(np.int64, copy=False) if scan.labels is not None
+                      else np.full(len(rows), -1, np.int64))
+            intensity = None if scan.intensity is None else scan.intensity[rows].astype(np.float32, copy=False)
+            return rows, sets, take_rows(points, rows), labels, intensity
 
-        def interleave(cur: np.ndarray, ref: np.ndarray) -> np.ndarray:
-            pieces = []
-            for i in range(b):
-                pieces += [cur[cur_b[i]:cur_b[i + 1]], ref[ref_b[i]:ref_b[i + 1]]]
-            return np.concatenate(pieces) if pieces else cur[:0]
+        def reference_stream(a: int, z: int):  # the reference points of selected voxels a..z-1, grouped by set
+            _, once, again = unique_first_inverse(sel_keys[a:z])
+            rows_u, rcnt_u = self._reference_rows(reference, sel_cells[a:z][once])
+            rcnt = rcnt_u[again]
+            rows = rows_u[expand_ranges((np.cumsum(rcnt_u) - rcnt_u)[again], rcnt)]
+            sets = np.repeat(set_of_sel[a:z], rcnt)
+            pts = take_rows(np.ascontiguousarray(reference.points, np.float32), rows)
+            labels = reference.labels[rows].astype(np.int64, copy=False)
+            intensity = None  # unknown for these points (none taken: an empty array)
+            if reference.intensity is not None or not len(rows):
+                intensity = (reference.intensity[rows] if len(rows) else np.zeros(0)).astype(np.float32, copy=False)
+            return rows, sets, pts, labels, intensity
 
-        n_c, n_r = len(cur_rows), len(ref_rows)
-        out_pts = interleave(take_rows(points, cur_rows),
-                             take_rows(np.ascontiguousarray(reference.points, np.float32), ref_rows))
-        scan_index = interleave(cur_rows, np.full(n_r, -1, np.int64))
-        reference_index = interleave(np.full(n_c, -1, np.int64), ref_rows)
-        is_current = interleave(np.ones(n_c, bool), np.zeros(n_r, bool))
-        cur_labels = (scan.labels[cur_rows].astype(np.int64, copy=False) if scan.labels is not None
-                      else np.full(n_c, -1, np.int64))
-        labels = interleave(cur_labels, reference.labels[ref_rows].astype(np.int64, copy=False))
-        intensity = None
-        if scan.intensity is not None and (reference.intensity is not None or not n_r):
-            ref_int = reference.intensity[ref_rows] if n_r else np.zeros(0, np.float32)
-            intensity = interleave(scan.intensity[cur_rows].astype(np.float32, copy=False),
-                                   ref_int.astype(np.float32, copy=False))
+        # the streams only read, mostly in large numpy passes (which release the GIL): a thread takes
+        # the reference points of the first selected voxels, this one the current points, then the rest
+        split = int(round(len(sel_cells) * REFERENCE_IN_THREAD))
+        with one_torch_thread():
+            job = InThread(lambda: reference_stream(0, split), name="labelprop-densifier")
+            streams = [current_stream(), reference_stream(split, len(sel_cells))]
+            streams.insert(1, job.result())
+        # each stream is grouped by set (ascending): each output array is the sets' slices of the streams
+        # in turn, [current of set 0, reference of set 0 (both parts), current of set 1, ...], as blocks
+        bounds = [np.r_[0, np.cumsum(np.bincount(st[1], minlength=b))].tolist() for st in streams]
+        lengths = np.diff(np.sum(bounds, axis=0)).astype(np.int64)
+
+        def interleave(arrays) -> np.ndarray:  # one array per stream -> set by set, stream by stream
+            pieces = [arr[bd[i]:bd[i + 1]] for i in range(b) for arr, bd in zip(arrays, bounds)]
+            return np.concatenate(pieces) if pieces else arrays[0][:0]
+
+        cur, refs = streams[0], streams[1:]
+        n_c = len(cur[0])
+        out_pts = interleave([st[2] for st in streams])
+        scan_index = interleave([cur[0]] + [np.full(len(r[0]), -1, np.int64) for r in refs])
+        reference_index = interleave([np.full(n_c, -1, np.int64)] + [r[0] for r in refs])
+        is_current = interleave([np.ones(n_c, bool)] + [np.zeros(len(r[0]), bool) for r in refs])
+        labels = interleave([st[3] for st in streams])
+        # intensity when the scan has it and every reference point taken has it too
+        intensity = interleave([st[4] for st in streams]) if all(st[4] is not None for st in streams) else None
         keep = lengths > 0
         if not keep.all():  # cannot happen (a cluster holds its own points), kept for safety
             log.debug("densifier: %d empty sets dropped", (~keep).sum())
