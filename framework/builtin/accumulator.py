@@ -94,7 +94,6 @@ class VoxelWindowAccumulator(Accumulator):
         self._conf = np.zeros(0, np.float32)
         self._frames = np.zeros(0, np.int64)
         self._intensity = np.zeros(0, np.float32)
-        self._keys = np.zeros(0, np.int64)  # each row's key in the primary table's layout
         self._seq = np.zeros(0, np.int64)  # each row's window entry (its _Entry.seq)
         self._next_seq = 0
         self._version = getattr(self, "_version", -1) + 1  # changes with every insert and reset (InsertPlan.matches)
@@ -103,7 +102,7 @@ class VoxelWindowAccumulator(Accumulator):
         k = self.index.cells_for([self.index_cell] * 3)
         self._primary: KeyTable = self.index.table(k)
 
-    _ROW_ARRAYS = ("_xyz", "_labels", "_conf", "_frames", "_intensity", "_keys", "_seq")
+    _ROW_ARRAYS = ("_xyz", "_labels", "_conf", "_frames", "_intensity", "_seq")
 
     def _live_coords(self) -> Tuple[np.ndarray, np.ndarray]:
         m = self._m
@@ -268,8 +267,7 @@ class VoxelWindowAccumulator(Accumulator):
             alive[table_pos[dead]] = False
             table_keys, table_slots = table_keys[alive], table_slots[alive]
         return InsertPlan(
-            version=self._version, points=lookup_points, frame=frame, pose=pose.copy(), rows=rows, keys=keys,
-            slots=slots, old=old, n_new=n_new, evicted=evicted, holes=holes, movers=movers, new_m=new_m,
+            version=self._version, points=lookup_points, frame=frame, pose=pose.copy(), rows=rows, slots=slots, old=old, n_new=n_new, evicted=evicted, holes=holes, movers=movers, new_m=new_m,
             table_keys=table_keys, table_slots=table_slots,
         )
 
@@ -283,8 +281,7 @@ class VoxelWindowAccumulator(Accumulator):
         return lab, cf
 
     def _write_rows(self, slots: np.ndarray, points: np.ndarray, rows: np.ndarray, labels: np.ndarray,
-                    confidences: np.ndarray, frame: int, intensity: Optional[np.ndarray], keys: np.ndarray,
-                    seq: int) -> None:
+                    confidences: np.ndarray, frame: int, intensity: Optional[np.ndarray], seq: int) -> None:
         """The scan's ``rows`` into the row arrays at ``slots`` (existing voxels overwritten in place)."""
         lab, cf = self._row_values(labels, confidences, rows)
         row_view(self._xyz)[slots] = row_view(np.ascontiguousarray(points))[rows]
@@ -292,7 +289,6 @@ class VoxelWindowAccumulator(Accumulator):
         self._conf[slots] = cf
         self._frames[slots] = int(frame)
         self._intensity[slots] = 0.0 if intensity is None else np.asarray(intensity, np.float32)[rows]
-        self._keys[slots] = keys
         self._seq[slots] = seq
 
     def _move_rows(self, holes: np.ndarray, movers: np.ndarray) -> None:
@@ -314,8 +310,7 @@ class VoxelWindowAccumulator(Accumulator):
         entry = self._new_entry(plan.frame, plan.pose[:3, 3].copy())
         self._grow(self._m + plan.n_new)
         if len(plan.rows):
-            self._write_rows(plan.slots, points, plan.rows, labels, confidences, plan.frame, intensity, plan.keys,
-                             entry.seq)
+            self._write_rows(plan.slots, points, plan.rows, labels, confidences, plan.frame, intensity, entry.seq)
         self._move_rows(plan.holes, plan.movers)
         self._primary.keys, self._primary.slots = plan.table_keys, plan.table_slots
         self._m = plan.new_m
@@ -347,7 +342,7 @@ class VoxelWindowAccumulator(Accumulator):
             self._grow(self._m + n_new)
             slots[new] = np.arange(self._m, self._m + n_new)
             self._m += n_new
-            self._write_rows(slots, points, rows, labels, confidences, frame, intensity, keys, entry.seq)
+            self._write_rows(slots, points, rows, labels, confidences, frame, intensity, entry.seq)
             self.index.insert(lambda: voxel_coords(take_rows(points, rows[new]), self.grid_size), slots[new],
                               known=tab, keys=keys[new], pos=pos[new])
         self._entries.append(entry)
@@ -386,8 +381,8 @@ class InsertPlan:
     """The label-free part of one :meth:`VoxelWindowAccumulator.insert` (see ``prepare_insert``).
 
     ``version``, ``points`` (a copy, ``(N, 3)`` float32), ``frame`` and ``pose`` identify the state
-    and the scan it was made for. ``rows`` ``(k,)`` int64 scan rows kept (one per voxel), ``keys``
-    ``(k,)`` int64 their sorted voxel keys, ``slots`` ``(k,)`` int64 the row each is written to
+    and the scan it was made for. ``rows`` ``(k,)`` int64 scan rows kept (one per voxel, in voxel-key
+    order), ``slots`` ``(k,)`` int64 the row each is written to
     (existing voxels: their row; new ones: appended), ``old`` ``(k,)`` bool existing voxels,
     ``n_new`` their complement's count; ``evicted``: the entry that leaves the window (or None),
     ``holes``/``movers`` ``(e,)`` int64 the swap-remove of its rows (row ``movers[i]`` into
@@ -399,7 +394,6 @@ class InsertPlan:
     frame: int
     pose: np.ndarray
     rows: np.ndarray
-    keys: np.ndarray
     slots: np.ndarray
     old: np.ndarray
     n_new: int
