@@ -325,6 +325,11 @@ class KeyTable:
             self._directory = CellDirectory.of(self)
         return self._directory
 
+    def remember_directory(self, directory: "CellDirectory") -> None:
+        """Keep ``directory``, computed from this table's current keys elsewhere (a worker process),
+        as :meth:`directory` until the keys change."""
+        self._directory = directory
+
     def __len__(self) -> int:
         return len(self.keys)
 
@@ -523,7 +528,12 @@ class CellDirectory:
 
     @staticmethod
     def of(table: "KeyTable") -> "CellDirectory":
-        cid = table.keys >> sum(table.layout.sub_bits)
+        return CellDirectory.of_keys(table.keys, table.layout)
+
+    @staticmethod
+    def of_keys(keys: np.ndarray, layout: "CellLayout") -> "CellDirectory":
+        """The directory of a table's sorted ``keys`` ``(M,)`` int64 in ``layout``."""
+        cid = keys >> sum(layout.sub_bits)
         first = run_starts(cid)
         return CellDirectory(cid[first], np.r_[first, len(cid)].astype(np.int64))
 
@@ -763,30 +773,17 @@ class CellPlan:
                        **per_group)
 
     def with_labels(self, table: KeyTable, labels: np.ndarray,
-                    cell_range: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> "CellPlan":
+                    ranges: Optional["CellLabelRanges"] = None) -> "CellPlan":
         """This plan plus each group's label range over its 27 cells (``labels`` ``(M,)`` int64 in
         table order; negative labels ignored; no valid label: ``min > max``). Labels are reduced
         per cell first, so each group reads at most 27 cell values, not its candidates
-        (``cell_range``: that per-cell reduction, :meth:`CellDirectory.label_range`, if at hand)."""
-        if cell_range is None:
-            cell_range = table.directory().label_range(np.asarray(labels, np.int64))
-        cell_min, cell_max = np.asarray(cell_range[0], np.int64), np.asarray(cell_range[1], np.int64)
-        big = np.iinfo(np.int64).max
-        u = len(cell_min)
-        # a column is 0 to 3 consecutive directory cells from col_cell: per cell, the range over the
-        # windows of 0, 1, 2 and 3 cells starting there, computed once over the directory, so that each
-        # of the g x 9 columns reads one value instead of three (and needs no emptiness mask)
-        win_max = np.full((4, u + 2), -1, np.int64)
-        win_min = np.full((4, u + 2), big, np.int64)
-        win_max[1, :u], win_min[1, :u] = cell_max, cell_min
-        for n in (2, 3):
-            win_max[n, :u] = win_max[n - 1, :u]
-            np.maximum(win_max[n, :u], win_max[1, n - 1:u + n - 1], out=win_max[n, :u])
-            win_min[n, :u] = win_min[n - 1, :u]
-            np.minimum(win_min[n, :u], win_min[1, n - 1:u + n - 1], out=win_min[n, :u])
+        (``ranges``: that per-cell reduction, :meth:`CellLabelRanges.of`, if at hand)."""
+        if ranges is None:
+            ranges = CellLabelRanges.of(table.directory(), labels)
+        u = ranges.win_max.shape[1] - 2
         flat = np.minimum(self.col_cell, u + 1) + self.col_ncell * (u + 2)  # (g, 9)
-        g_max = np.take(win_max, flat).max(axis=1, initial=-1)
-        g_min = np.take(win_min, flat).min(axis=1, initial=big)
+        g_max = np.take(ranges.win_max, flat).max(axis=1, initial=-1)
+        g_min = np.take(ranges.win_min, flat).min(axis=1, initial=np.iinfo(np.int64).max)
         return replace(self, label_min=g_min, label_max=g_max)
 
     def own_cells(self, table: KeyTable) -> "CellPlan":
@@ -809,6 +806,48 @@ class CellPlan:
         mask = np.zeros(num_cells + 1, bool)
         mask[expand_ranges(self.col_cell[groups].ravel(), self.col_ncell[groups].ravel())] = True
         return np.flatnonzero(mask[:num_cells])
+
+
+@dataclass
+class CellLabelRanges:
+    """The label range of every cell of a :class:`CellDirectory` and of every run of 2 or 3
+    consecutive cells (a :class:`CellPlan` column is 0 to 3 consecutive cells from ``col_cell``),
+    computed once per frame over the directory, so that each of a plan's ``g x 9`` columns reads one
+    value instead of three and needs no emptiness mask.
+
+    Attributes:
+        win_min, win_max: ``(4, U + 2)`` int64; row ``n``, column ``u``: the smallest non-negative
+            and the largest label of cells ``u .. u + n - 1`` (row 0 and the last two columns: empty,
+            ``int64 max`` and -1).
+    """
+
+    win_min: np.ndarray
+    win_max: np.ndarray
+
+    @property
+    def cell_range(self) -> Tuple[np.ndarray, np.ndarray]:
+        """``(min (U,), max (U,))``, as :meth:`CellDirectory.label_range` gives them (views)."""
+        return self.win_min[1, :-2], self.win_max[1, :-2]
+
+    @staticmethod
+    def of(directory: CellDirectory, labels: np.ndarray,
+           out: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> "CellLabelRanges":
+        """The ranges of table-ordered ``labels`` ``(M,)`` int64, into ``out`` (two ``(4, U + 2)``
+        int64 arrays, e.g. shared ones) when given."""
+        cell_min, cell_max = directory.label_range(np.asarray(labels, np.int64))
+        u = len(cell_min)
+        if out is None:
+            out = (np.empty((4, u + 2), np.int64), np.empty((4, u + 2), np.int64))
+        win_min, win_max = out
+        win_min.fill(np.iinfo(np.int64).max)
+        win_max.fill(-1)
+        win_max[1, :u], win_min[1, :u] = cell_max, cell_min
+        for n in (2, 3):
+            win_max[n, :u] = win_max[n - 1, :u]
+            np.maximum(win_max[n, :u], win_max[1, n - 1:u + n - 1], out=win_max[n, :u])
+            win_min[n, :u] = win_min[n - 1, :u]
+            np.minimum(win_min[n, :u], win_min[1, n - 1:u + n - 1], out=win_min[n, :u])
+        return CellLabelRanges(win_min, win_max)
 
 
 @dataclass

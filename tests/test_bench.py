@@ -90,7 +90,9 @@ def test_ab_tool_pairs_two_checkouts_in_one_process(tmp_path):
 
 
 def test_ab_tool_checks_out_a_git_revision(tmp_path):
-    """--before REV: a temporary worktree of this repository at REV, removed afterwards."""
+    """--before REV: a temporary worktree of this repository at REV, removed afterwards; with
+    --workers 2 each pipeline's worker process imports its own copy (the copies' task protocols may
+    differ), and none is left running."""
     import subprocess
     from pathlib import Path
 
@@ -101,7 +103,10 @@ def test_ab_tool_checks_out_a_git_revision(tmp_path):
         pytest.skip("not a git checkout: no revision to compare with")
     before = subprocess.run(["git", "-C", str(root), "worktree", "list"], capture_output=True, text=True).stdout
     result = _ab_tool().main(["--before", "HEAD", "--sensor", "none", "--frames", "2", "--warm", "1",
-                              "--num-scans", "2"])
+                              "--num-scans", "2", "--workers", "2"])
     assert result["frames_measured"] == 1 and set(result["identical"]) == {"propagated", "fused"}
+    import multiprocessing
+
+    assert not multiprocessing.active_children()
     after = subprocess.run(["git", "-C", str(root), "worktree", "list"], capture_output=True, text=True).stdout
     assert after == before  # the temporary worktree is gone

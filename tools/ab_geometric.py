@@ -11,6 +11,7 @@ whether the propagated and fused labels of the two versions are identical on eve
     python tools/ab_geometric.py --before HEAD~3              # a git revision (temporary worktree)
     python tools/ab_geometric.py --before ../old-checkout      # or another checkout
     python tools/ab_geometric.py --before HEAD~1 --sequence-root path/to/semantickitti --frames 6 --warm 1
+    python tools/ab_geometric.py --before HEAD~1 --workers 2   # the bench's propagator.workers
 
 Both versions share the process's threads: a version whose per-frame path leaves numpy's
 OpenBLAS threads spinning (before commit 77b862d, see docs/decisions.md) slows the other one too,
@@ -63,7 +64,7 @@ class PackageCopy:
             sys.modules.update(outside)
 
 
-def build_pipeline(num_scans: int, seed: int):
+def build_pipeline(num_scans: int, seed: int, workers: int = 1):
     """The bench's pipeline from the active copy's modules. Built here from the stage classes, not by
     calling the bench, because older checkouts (the usual ``--before``) have no such function."""
     from labelprop.builtin.accumulator import VoxelWindowAccumulator
@@ -80,7 +81,8 @@ def build_pipeline(num_scans: int, seed: int):
     ctx = RunContext(label_set=load_label_set("semantickitti"), seed=seed)
     stages = dict(
         odometry=DatasetPoses(), accumulator=VoxelWindowAccumulator(num_scans=num_scans),
-        propagator=RadiusVotePropagator(), clusterer=KMeansClusterer(), densifier=SubvoxelDensifier(),
+        propagator=RadiusVotePropagator(**({"workers": workers} if workers != 1 else {})), clusterer=KMeansClusterer(),
+        densifier=SubvoxelDensifier(),
         segmenter=GroundTruthSegmenter(), fuser=NetworkOverrideFuser(),
     )
     return Pipeline("labelprop", stages, ctx)
@@ -128,7 +130,7 @@ def compare(before_dir: Path, after_dir: Path, args, links_dir: Path, data_dir: 
     pipes = {}
     for tag, copy in copies.items():
         with copy.active():
-            pipes[tag] = build_pipeline(args.num_scans, args.seed)
+            pipes[tag] = build_pipeline(args.num_scans, args.seed, args.workers)
             if tag == "after":
                 scans = load_scans(args, data_dir)
                 from labelprop.bench.geometric import GEOMETRIC  # the after copy's, while it is active
@@ -154,6 +156,11 @@ def compare(before_dir: Path, after_dir: Path, args, links_dir: Path, data_dir: 
         identical["propagated"] &= bool(np.array_equal(b.propagation.labels, a.propagation.labels)
                                         and np.array_equal(b.propagation.confidences, a.propagation.confidences))
         identical["fused"] &= bool(np.array_equal(b.fused.labels, a.fused.labels))
+    for tag, pipe in pipes.items():  # worker processes, if any, and their shared memory
+        close = getattr(pipe.propagator, "close", None)
+        if close is not None:
+            with copies[tag].active():
+                close()
     figures = {}
     for k in stages + ("total",):
         before_ms, after_ms = np.array(times["before"][k]), np.array(times["after"][k])
@@ -183,6 +190,8 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, object]:
     ap.add_argument("--warm", type=int, default=20, help="frames not measured (the window fills)")
     ap.add_argument("--num-scans", type=int, default=20, help="N_s")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=1,
+                    help="propagator.workers of both pipelines (spawned workers import their own copy)")
     ap.add_argument("--work-dir", default=None,
                     help="keep the simulated drive here and reuse it next time (default: a temporary folder)")
     ap.add_argument("--json", default=None, help="also write the figures to this file")

@@ -30,18 +30,19 @@ leaves it). The other queries go through the full 27-cell blocks and a per-row
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import time
 from dataclasses import dataclass
-from typing import Dict, Optional
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellBlock, CellDirectory, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan,
+    CellBlock, CellDirectory, CellLabelRanges, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan,
     lookup_arrays, radius_blocks, row_view, take_rows, voxel_coords,
 )
 from labelprop.registry import register
@@ -85,10 +86,11 @@ class RadiusVotePropagator(Propagator):
     After each call, ``step_seconds`` holds the wall time of its steps (``lookup``: the scan's
     voxel keys and table positions, which the accumulator's insert then reuses; ``reference``,
     ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``; with workers, a worker does
-    the lookup while this process gathers the reference (``lookup`` is then the hand-over and what
-    is left to wait), ``share``: the frame's arrays into shared memory, ``wait``: for the workers
-    after this process's part, ``collect``: the results back, the query-side steps being this
-    process's part);
+    the lookup and the table's cell directory while this process gathers the reference (``lookup``
+    is then the hand-over and what is left to wait), then the per-cell label ranges while this
+    process shares the queries (``share``: the frame's arrays into shared memory; ``label_ranges``
+    includes what is left to wait for the ranges), ``wait``: for the workers after this process's
+    part, ``collect``: the results back, the query-side steps being this process's part);
     ``labelprop-bench`` reports their medians.
     """
 
@@ -290,6 +292,9 @@ class RadiusVotePropagator(Propagator):
         sh = self._shared
         C = self.context.label_set.num_classes
         with one_torch_thread():  # one core per process while both run
+            m = len(table)
+            sh.array("cell_keys", (m,), np.int64)  # sized for the most cells: the used length comes back
+            sh.array("starts", (m + 1,), np.int64)
             lookup = table.remembered_lookup(points, grid)
             if lookup is None:
                 sh.put("table_keys", table.keys)
@@ -299,33 +304,44 @@ class RadiusVotePropagator(Propagator):
                     sh.array(name, (len(points),), dtype)
                 with self._pool.run(lookup_part, sh, 2, layout=table.layout.k, grid=grid) as pending:
                     lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting
-                    self._sorted_reference(table, reference, C, shared=sh)
+                    voters = self._sorted_reference(table, reference, C, shared=sh)
                     lap("reference")
-                    (found,) = pending.wait()
+                    ((found, cells),) = pending.wait()
                 v = sh.views()
                 lookup = table.remember_lookup(points, grid, *(v[k][:found].copy() for k in (
                     "lk_rows", "lk_keys", "lk_pos", "lk_hit")))
-            else:
-                self._sorted_reference(table, reference, C, shared=sh)
+                table.remember_directory(CellDirectory(v["cell_keys"][:cells].copy(), v["starts"][:cells + 1].copy()))
+            else:  # looked up before on this table: the directory is this process's
+                voters = self._sorted_reference(table, reference, C, shared=sh)
                 lap("reference")
+                directory = table.directory()
+                cells = len(directory.cell_keys)
+                v = sh.views()
+                v["cell_keys"][:cells], v["starts"][:cells + 1] = directory.cell_keys, directory.starts
             lap("lookup")
             if not len(lookup.rows):
                 return out
-            directory = table.directory()
-            sh.put("cell_keys", directory.cell_keys)
-            sh.put("starts", directory.starts)
-            np.take(row_view(points), lookup.rows,
-                    out=row_view(sh.array("queries", (len(lookup.rows), 3), np.float32)))
-            sh.put("keys", lookup.keys)
-            sh.put("pos", lookup.pos)
-            sh.put("rows_f", lookup.rows)
-            sh.array("out_labels", (len(points),), np.int64).fill(-1)
-            sh.array("out_conf", (len(points),), np.float32).fill(0.0)
-            lap("share")
+            ranges = contextlib.nullcontext()
+            if self.confidence == "sum":  # a worker reduces the voters' labels per cell, once for all the parts,
+                sh.array("win_min", (4, cells + 2), np.int64)  # while this process hands the queries over
+                sh.array("win_max", (4, cells + 2), np.int64)
+                ranges = self._pool.run(ranges_part, sh, 2, cells=cells)
+            with ranges:
+                np.take(row_view(points), lookup.rows,
+                        out=row_view(sh.array("queries", (len(lookup.rows), 3), np.float32)))
+                sh.put("keys", lookup.keys)
+                sh.put("pos", lookup.pos)
+                sh.put("rows_f", lookup.rows)
+                sh.array("out_labels", (len(points),), np.int64).fill(-1)
+                sh.array("out_conf", (len(points),), np.float32).fill(0.0)
+                lap("share")
+                if self.confidence == "sum":
+                    ranges.wait()
+                    lap("label_ranges")
             params = {k: getattr(self, k) for k in ("d_p", "search_voxel", "min_weight", "kernel", "confidence",
                                                      "hash_cell", "max_pairs")}
             task = dict(params=params, layout=table.layout.k, grid=grid, table_size=len(table),
-                        label_set=self.context.label_set)
+                        label_set=self.context.label_set, cells=cells)
             with self._pool.run(solve_part, sh, parts, **task) as pending:
                 solve_part(sh.views(), {"owner": self}, 0, parts, lap=lap, **task)
                 t0 = time.perf_counter()
@@ -389,31 +405,47 @@ def usable_cpus() -> int:
     return max(1, os.cpu_count() or 1)
 
 
-def lookup_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, layout, grid: float) -> int:
-    """Worker task: the scan's lookup (:func:`labelprop.geometry.lookup_arrays`) in the frame's table,
-    into the shared ``lk_*`` arrays; returns the number of finite points (the arrays' used length)."""
-    rows, keys, pos, hit = lookup_arrays(CellLayout(tuple(layout)), arrays["table_keys"], arrays["points"], grid)
+def lookup_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, layout,
+                grid: float) -> Tuple[int, int]:
+    """Worker task: the scan's lookup (:func:`labelprop.geometry.lookup_arrays`) in the frame's table
+    into the shared ``lk_*`` arrays, and the table's cell directory into ``cell_keys`` and ``starts``.
+    Returns the number of finite points and of cells (the arrays' used lengths)."""
+    layout = CellLayout(tuple(layout))
+    rows, keys, pos, hit = lookup_arrays(layout, arrays["table_keys"], arrays["points"], grid)
     f = len(rows)
     arrays["lk_rows"][:f], arrays["lk_keys"][:f], arrays["lk_pos"][:f], arrays["lk_hit"][:f] = rows, keys, pos, hit
-    return f
+    directory = CellDirectory.of_keys(arrays["table_keys"], layout)
+    u = len(directory.cell_keys)
+    arrays["cell_keys"][:u], arrays["starts"][:u + 1] = directory.cell_keys, directory.starts
+    return f, u
+
+
+def ranges_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, cells: int) -> int:
+    """Worker task: the voters' label ranges per cell (:class:`labelprop.geometry.CellLabelRanges`)
+    into the shared ``win_min`` and ``win_max``, once for every part of the frame."""
+    directory = CellDirectory(arrays["cell_keys"][:cells], arrays["starts"][:cells + 1])
+    CellLabelRanges.of(directory, arrays["voter_labels"], out=(arrays["win_min"], arrays["win_max"]))
+    return cells
 
 
 def solve_queries(prop: RadiusVotePropagator, table: "_TableView", grid: float, queries: np.ndarray,
                   keys: np.ndarray, pos: np.ndarray, rows: np.ndarray, voters: "_Voters", out: Propagation,
-                  lap: "_Laps") -> None:
+                  lap: "_Laps", ranges: Optional[CellLabelRanges] = None) -> None:
     """The query side of a frame for ``queries`` ``(n, 3)`` float32 in voxel-key order (whole groups:
     all the queries of a cell or none): the cell plan, the label ranges and reach, then both passes.
     ``keys``, ``pos`` ``(n,)`` int64: their voxel keys and table positions; ``rows`` ``(n,)`` int64
-    their rows in the scan, where ``out`` receives their labels and confidences."""
+    their rows in the scan, where ``out`` receives their labels and confidences. ``ranges``: the
+    voters' per-cell label ranges when already computed (a split frame computes them once)."""
     q_t = queries.T.copy()
     plan = cell_plan(table, grid, queries, prop.radius, sorted_keys=keys)
     lap("plan")
     q_min = q_max = None
     if prop.confidence == "sum":
-        cell_range = table.directory().label_range(voters.voter_labels)
-        plan = plan.with_labels(table, voters.voter_labels, cell_range)
+        if ranges is None:
+            ranges = CellLabelRanges.of(table.directory(), voters.voter_labels)
+        plan = plan.with_labels(table, voters.voter_labels, ranges)
         lap("label_ranges")
-        q_min, q_max = prop._reachable_labels(table, plan, voters, q_t, cell_range)
+        q_min, q_max = prop._reachable_labels(table, plan, voters, q_t, ranges.cell_range)
         lap("label_reach")
     _Job(prop, table, grid, queries, q_t, rows, voters, out, np.zeros(len(rows), bool), pos, q_min, q_max).run(plan, lap)
 
@@ -435,9 +467,10 @@ def part_rows(keys: np.ndarray, sub_bits: int, part: int, parts: int) -> np.ndar
 
 
 def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, params: Dict, layout, grid: float,
-               table_size: int, label_set, lap: Optional["_Laps"] = None) -> int:
+               table_size: int, label_set, cells: int, lap: Optional["_Laps"] = None) -> int:
     """One part of a split frame (see :meth:`RadiusVotePropagator._propagate_parts`): in a worker, or in
-    the owner for part 0 (``state["owner"]``: the owner's propagator). Returns the part's query count."""
+    the owner for part 0 (``state["owner"]``: the owner's propagator). ``cells``: the used length of
+    the shared cell directory. Returns the part's query count."""
     prop = state.get("owner")
     if prop is None:  # a worker: its propagator is built once per configuration and label set
         key = (tuple(sorted(params.items())), label_set.name, tuple(label_set.classes), tuple(label_set.dynamic))
@@ -446,12 +479,14 @@ def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int
             prop.bind(RunContext(label_set=label_set))
             state.update(key=key, prop=prop)
         prop = state["prop"]
-    table = _TableView(CellLayout(tuple(layout)), CellDirectory(arrays["cell_keys"], arrays["starts"]), table_size)
+    directory = CellDirectory(arrays["cell_keys"][:cells], arrays["starts"][:cells + 1])
+    table = _TableView(CellLayout(tuple(layout)), directory, table_size)
     voters = _Voters(arrays["xyz_t"], arrays["r2"], arrays["r2_in"], arrays["voter_labels"], arrays["conf"])
     sel = part_rows(arrays["keys"], sum(table.layout.sub_bits), part, parts)
     out = Propagation(labels=arrays["out_labels"], confidences=arrays["out_conf"])
+    ranges = CellLabelRanges(arrays["win_min"], arrays["win_max"]) if prop.confidence == "sum" else None
     solve_queries(prop, table, grid, take_rows(arrays["queries"], sel), arrays["keys"][sel], arrays["pos"][sel],
-                  arrays["rows_f"][sel], voters, out, lap if lap is not None else _Laps({}))
+                  arrays["rows_f"][sel], voters, out, lap if lap is not None else _Laps({}), ranges=ranges)
     return len(sel)
 
 
