@@ -1,7 +1,11 @@
-"""Worker processes sharing numpy arrays with their owner, for stages that split a frame's work.
+"""Worker processes sharing numpy arrays with their owner, and helper threads, for stages that split
+a frame's work.
 
-numpy's passes hold the GIL or saturate one core's share of memory traffic, so threads do not
-parallelise them (docs/performance.md); processes do. A :class:`WorkerPool` keeps ``n`` spawned
+Many of numpy's calls hold the GIL (``repeat``, ``bincount``, short arrays), so threads do not
+parallelise fine-grained numpy work such as the propagator's vote (docs/performance.md); processes
+do. Threads (:class:`InThread`) pay off only for two halves made of large array passes that release
+it (K-means's torch products beside the accumulator's merges, the densifier's two gathers).
+A :class:`WorkerPool` keeps ``n`` spawned
 processes for the life of its owner (a stage): each call hands every worker a task on the same
 :class:`SharedArrays` (named shared-memory arrays, reused from frame to frame so that their pages
 are mapped once) and waits for all of them.

@@ -12,6 +12,9 @@ Updated incrementally per frame:
   the reference cloud is a zero-copy view.
 
 No step re-sorts or re-hashes the whole cloud; memory is bounded by the window.
+:meth:`~VoxelWindowAccumulator.prepare_insert` does the label-free part of an insert and of
+its eviction ahead (the pipeline runs it beside the clusterer) without touching the reference;
+``insert(..., prepared=plan)`` then writes the rows and swaps in the prepared table.
 The :class:`~labelprop.geometry.VoxelIndex` travels as ``ReferenceCloud.index``:
 the propagator and the densifier read its 0.25 m table (built here); a stage
 asking for another cell size gets a table maintained incrementally from then on.
@@ -83,6 +86,7 @@ class VoxelWindowAccumulator(Accumulator):
         self.max_range = float(max_range)
         self.min_motion = float(min_motion)
         self.index_cell = float(index_cell)
+        self._version = 0
         self.reset()
 
     # ----------------------------------------------------------------------------------
@@ -96,7 +100,7 @@ class VoxelWindowAccumulator(Accumulator):
         self._intensity = np.zeros(0, np.float32)
         self._seq = np.zeros(0, np.int64)  # each row's window entry (its _Entry.seq)
         self._next_seq = 0
-        self._version = getattr(self, "_version", -1) + 1  # changes with every insert and reset (InsertPlan.matches)
+        self._version += 1  # changes with every insert and reset (InsertPlan.matches)
         self._entries: Deque[_Entry] = deque()
         self.index = VoxelIndex(self.grid_size, self._live_coords)
         k = self.index.cells_for([self.index_cell] * 3)
@@ -221,7 +225,8 @@ class VoxelWindowAccumulator(Accumulator):
         """:meth:`prepare_insert` on checked arrays."""
         if len(self.index.tables) > 1:
             return None
-        if self.min_motion > 0 and self._entries and np.linalg.norm(pose[:3, 3] - self._entries[-1].anchor) < self.min_motion:
+        if (self.min_motion > 0 and self._entries
+                and np.linalg.norm(pose[:3, 3] - self._entries[-1].anchor) < self.min_motion):
             return None
         tab = self._primary
         m = self._m
@@ -267,7 +272,8 @@ class VoxelWindowAccumulator(Accumulator):
             alive[table_pos[dead]] = False
             table_keys, table_slots = table_keys[alive], table_slots[alive]
         return InsertPlan(
-            version=self._version, points=lookup_points, frame=frame, pose=pose.copy(), rows=rows, slots=slots, old=old, n_new=n_new, evicted=evicted, holes=holes, movers=movers, new_m=new_m,
+            version=self._version, points=lookup_points, frame=frame, pose=pose.copy(), rows=rows, slots=slots,
+            old=old, n_new=n_new, evicted=evicted, holes=holes, movers=movers, new_m=new_m,
             table_keys=table_keys, table_slots=table_slots,
         )
 
