@@ -228,24 +228,21 @@ class VoxelWindowAccumulator(Accumulator):
         if (self.min_motion > 0 and self._entries
                 and np.linalg.norm(pose[:3, 3] - self._entries[-1].anchor) < self.min_motion):
             return None
+        if len(self._entries) > self.num_scans:
+            return None  # more than one entry to evict (cannot happen through insert)
         tab = self._primary
         m = self._m
         kept = self._kept_voxels(points, pose, frame)
         if kept is None:
             lookup_points = np.array(points, np.float32)
-            rows = keys = pos = slots = np.zeros(0, np.int64)
+            rows = keys = pos = np.zeros(0, np.int64)
             old = np.zeros(0, bool)
         else:
             lookup, rows, keys, pos, old = kept
             lookup_points = lookup.points
-            slots = np.empty(len(keys), np.int64)
-            slots[old] = tab.slots[pos[old]]
         new = ~old
-        n_new = int(new.sum())
-        slots[new] = np.arange(m, m + n_new)
+        slots, n_new = self._slots(pos, old)
         evicted = self._entries[0] if len(self._entries) >= self.num_scans else None
-        if len(self._entries) > self.num_scans:
-            return None  # more than one entry to evict (cannot happen through insert)
         # the primary table after the insert (new voxels merged in), as KeyTable.insert_sorted does it
         table_keys, table_slots = merge_sorted(tab.keys, tab.slots, keys[new], slots[new], pos[new])
         m_all = m + n_new
@@ -258,15 +255,8 @@ class VoxelWindowAccumulator(Accumulator):
             taken = np.zeros(m, bool)
             taken[slots[old]] = True
             dead = dead[~taken[dead]]
-            new_m = m_all - len(dead)
-            tail_dead = np.zeros(m_all - new_m, bool)
-            tail_dead[dead[dead >= new_m] - new_m] = True
-            movers = np.arange(new_m, m_all)[~tail_dead]
-            holes = dead[dead < new_m]
-            # each row's table position (one scatter): the movers' entries re-pointed at their holes,
-            # the dead rows' entries deleted, without searching the table for their keys
-            table_pos = np.empty(m_all, np.int64)
-            table_pos[table_slots] = np.arange(m_all, dtype=np.int64)
+            new_m, holes, movers = swap_remove(dead, m_all)
+            table_pos = table_positions(table_slots)
             table_slots[table_pos[movers]] = holes
             alive = np.ones(m_all, bool)
             alive[table_pos[dead]] = False
@@ -276,6 +266,16 @@ class VoxelWindowAccumulator(Accumulator):
             old=old, n_new=n_new, evicted=evicted, holes=holes, movers=movers, new_m=new_m,
             table_keys=table_keys, table_slots=table_slots,
         )
+
+    def _slots(self, pos: np.ndarray, old: np.ndarray) -> Tuple[np.ndarray, int]:
+        """The row ``(k,)`` int64 each kept voxel is written to, and how many are new: a voxel already
+        in the primary table (``old``, at table position ``pos``) keeps its row, the new ones are
+        appended after the live rows in key order."""
+        slots = np.empty(len(pos), np.int64)
+        slots[old] = self._primary.slots[pos[old]]
+        n_new = len(pos) - int(np.count_nonzero(old))
+        slots[~old] = np.arange(self._m, self._m + n_new)
+        return slots, n_new
 
     def _row_values(self, labels: np.ndarray, confidences: np.ndarray, rows: np.ndarray):
         """Labels ``(k,)`` int64 (-1 for unknown) and confidences ``(k,)`` float32 in [0, 1] (0 where
@@ -342,11 +342,8 @@ class VoxelWindowAccumulator(Accumulator):
             tab = self._primary
             _, rows, keys, pos, old = kept
             new = ~old  # positions double as the merge positions of the new voxels
-            slots = np.empty(len(keys), np.int64)
-            slots[old] = tab.slots[pos[old]]
-            n_new = int(new.sum())
+            slots, n_new = self._slots(pos, old)
             self._grow(self._m + n_new)
-            slots[new] = np.arange(self._m, self._m + n_new)
             self._m += n_new
             self._write_rows(slots, points, rows, labels, confidences, frame, intensity, entry.seq)
             self.index.insert(lambda: voxel_coords(take_rows(points, rows[new]), self.grid_size), slots[new],
@@ -363,16 +360,8 @@ class VoxelWindowAccumulator(Accumulator):
         if not len(dead):
             return
         tab = self._primary
-        e = len(dead)
-        new_m = m - e
-        tail_dead = np.zeros(e, bool)
-        tail_dead[dead[dead >= new_m] - new_m] = True
-        movers = np.arange(new_m, m)[~tail_dead]
-        holes = dead[dead < new_m]
-        # each row's position in the primary table (one scatter): the movers' entries are re-pointed at
-        # their holes and the dead rows' entries deleted without searching the table for their keys
-        table_pos = np.empty(m, np.int64)
-        table_pos[tab.slots] = np.arange(len(tab.slots), dtype=np.int64)
+        new_m, holes, movers = swap_remove(dead, m)
+        table_pos = table_positions(tab.slots)
         tab.slots[table_pos[movers]] = holes  # before the deletion shifts the positions
         # the other tables (a stage asked for another cell size) by coordinates, read before the rows move
         self.index.remove(lambda: voxel_coords(self._xyz[dead], self.grid_size), known=tab, pos=table_pos[dead])
@@ -414,6 +403,25 @@ class InsertPlan:
         """True when made for this scan (equal points, frame and pose) on the accumulator's current state."""
         return (version == self.version and frame == self.frame and np.array_equal(pose, self.pose)
                 and np.array_equal(points, self.points, equal_nan=True))
+
+
+def swap_remove(dead: np.ndarray, m: int) -> Tuple[int, np.ndarray, np.ndarray]:
+    """Deleting the sorted distinct rows ``dead`` ``(e,)`` int64 of ``m`` rows by swap-remove:
+    ``(new_m, holes, movers)``, the live rows after, and the tail rows that stay (``movers``) moved
+    into the dead rows below ``new_m`` (``holes``), both ``(h,)`` int64 ascending, so that the rows
+    stay compact without shifting the others."""
+    new_m = m - len(dead)
+    tail_dead = np.zeros(len(dead), bool)
+    tail_dead[dead[dead >= new_m] - new_m] = True
+    return new_m, dead[dead < new_m], np.arange(new_m, m)[~tail_dead]
+
+
+def table_positions(slots: np.ndarray) -> np.ndarray:
+    """Each row's position ``(m,)`` int64 in a key table whose ``slots`` ``(m,)`` cover rows 0..m-1
+    (one scatter): the entries of rows to move or delete are found without searching their keys."""
+    pos = np.empty(len(slots), np.int64)
+    pos[slots] = np.arange(len(slots), dtype=np.int64)
+    return pos
 
 
 def layout_for(grid: float, cell: float) -> CellLayout:
