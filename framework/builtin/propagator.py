@@ -295,13 +295,12 @@ class RadiusVotePropagator(Propagator):
             m = len(table)
             sh.array("cell_keys", (m,), np.int64)  # sized for the most cells: the used length comes back
             sh.array("starts", (m + 1,), np.int64)
+            for name, dtype in (("lk_rows", np.int64), ("lk_keys", np.int64), ("lk_pos", np.int64), ("lk_hit", bool)):
+                sh.array(name, (len(points),), dtype)  # the scan's lookup, which every part reads
             lookup = table.remembered_lookup(points, grid)
             if lookup is None:
                 sh.put("table_keys", table.keys)
                 sh.put("points", points)
-                for name, dtype in (("lk_rows", np.int64), ("lk_keys", np.int64), ("lk_pos", np.int64),
-                                    ("lk_hit", bool)):
-                    sh.array(name, (len(points),), dtype)
                 with self._pool.run(lookup_part, sh, 2, layout=table.layout.k, grid=grid) as pending:
                     lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting
                     voters = self._sorted_reference(table, reference, C, shared=sh)
@@ -318,6 +317,8 @@ class RadiusVotePropagator(Propagator):
                 cells = len(directory.cell_keys)
                 v = sh.views()
                 v["cell_keys"][:cells], v["starts"][:cells + 1] = directory.cell_keys, directory.starts
+                found = len(lookup.rows)
+                v["lk_rows"][:found], v["lk_keys"][:found], v["lk_pos"][:found] = lookup.rows, lookup.keys, lookup.pos
             lap("lookup")
             if not len(lookup.rows):
                 return out
@@ -329,9 +330,6 @@ class RadiusVotePropagator(Propagator):
             with ranges:
                 np.take(row_view(points), lookup.rows,
                         out=row_view(sh.array("queries", (len(lookup.rows), 3), np.float32)))
-                sh.put("keys", lookup.keys)
-                sh.put("pos", lookup.pos)
-                sh.put("rows_f", lookup.rows)
                 sh.array("out_labels", (len(points),), np.int64).fill(-1)
                 sh.array("out_conf", (len(points),), np.float32).fill(0.0)
                 lap("share")
@@ -482,11 +480,13 @@ def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int
     directory = CellDirectory(arrays["cell_keys"][:cells], arrays["starts"][:cells + 1])
     table = _TableView(CellLayout(tuple(layout)), directory, table_size)
     voters = _Voters(arrays["xyz_t"], arrays["r2"], arrays["r2_in"], arrays["voter_labels"], arrays["conf"])
-    sel = part_rows(arrays["keys"], sum(table.layout.sub_bits), part, parts)
+    n = len(arrays["queries"])  # the scan's finite points: the used length of the lookup arrays
+    keys = arrays["lk_keys"][:n]
+    sel = part_rows(keys, sum(table.layout.sub_bits), part, parts)
     out = Propagation(labels=arrays["out_labels"], confidences=arrays["out_conf"])
     ranges = CellLabelRanges(arrays["win_min"], arrays["win_max"]) if prop.confidence == "sum" else None
-    solve_queries(prop, table, grid, take_rows(arrays["queries"], sel), arrays["keys"][sel], arrays["pos"][sel],
-                  arrays["rows_f"][sel], voters, out, lap if lap is not None else _Laps({}), ranges=ranges)
+    solve_queries(prop, table, grid, take_rows(arrays["queries"], sel), keys[sel], arrays["lk_pos"][:n][sel],
+                  arrays["lk_rows"][:n][sel], voters, out, lap if lap is not None else _Laps({}), ranges=ranges)
     return len(sel)
 
 
