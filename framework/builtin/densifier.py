@@ -21,7 +21,7 @@ read; the batch is the same as in one thread, docs/performance.md).
 from __future__ import annotations
 
 import logging
-from typing import Optional, Tuple
+from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -174,7 +174,7 @@ class SubvoxelDensifier(Densifier):
             labels = (scan.labels[rows].astype(np.int64, copy=False) if scan.labels is not None
                       else np.full(len(rows), -1, np.int64))
             intensity = None if scan.intensity is None else scan.intensity[rows].astype(np.float32, copy=False)
-            return rows, sets, take_rows(points, rows), labels, intensity
+            return _Stream(rows, sets, take_rows(points, rows), labels, intensity)
 
         def reference_stream(a: int, z: int):  # the reference points of selected voxels a..z-1, grouped by set
             _, once, again = unique_first_inverse(sel_keys[a:z])
@@ -187,7 +187,7 @@ class SubvoxelDensifier(Densifier):
             intensity = None  # unknown for these points (none taken: an empty array)
             if reference.intensity is not None or not len(rows):
                 intensity = (reference.intensity[rows] if len(rows) else np.zeros(0)).astype(np.float32, copy=False)
-            return rows, sets, pts, labels, intensity
+            return _Stream(rows, sets, pts, labels, intensity)
 
         # the streams only read, mostly in large numpy passes (which release the GIL): a thread takes
         # the reference points of the first selected voxels, this one the current points, then the rest
@@ -198,7 +198,7 @@ class SubvoxelDensifier(Densifier):
             streams.insert(1, job.result())
         # each stream is grouped by set (ascending): each output array is the sets' slices of the streams
         # in turn, [current of set 0, reference of set 0 (both parts), current of set 1, ...], as blocks
-        bounds = [np.r_[0, np.cumsum(np.bincount(st[1], minlength=b))].tolist() for st in streams]
+        bounds = [np.r_[0, np.cumsum(np.bincount(st.sets, minlength=b))].tolist() for st in streams]
         lengths = np.diff(np.sum(bounds, axis=0)).astype(np.int64)
 
         def interleave(arrays) -> np.ndarray:  # one array per stream -> set by set, stream by stream
@@ -206,14 +206,15 @@ class SubvoxelDensifier(Densifier):
             return np.concatenate(pieces) if pieces else arrays[0][:0]
 
         cur, refs = streams[0], streams[1:]
-        n_c = len(cur[0])
-        out_pts = interleave([st[2] for st in streams])
-        scan_index = interleave([cur[0]] + [np.full(len(r[0]), -1, np.int64) for r in refs])
-        reference_index = interleave([np.full(n_c, -1, np.int64)] + [r[0] for r in refs])
-        is_current = interleave([np.ones(n_c, bool)] + [np.zeros(len(r[0]), bool) for r in refs])
-        labels = interleave([st[3] for st in streams])
+        n_c = len(cur.rows)
+        out_pts = interleave([st.points for st in streams])
+        scan_index = interleave([cur.rows] + [np.full(len(r.rows), -1, np.int64) for r in refs])
+        reference_index = interleave([np.full(n_c, -1, np.int64)] + [r.rows for r in refs])
+        is_current = interleave([np.ones(n_c, bool)] + [np.zeros(len(r.rows), bool) for r in refs])
+        labels = interleave([st.labels for st in streams])
         # intensity when the scan has it and every reference point taken has it too
-        intensity = interleave([st[4] for st in streams]) if all(st[4] is not None for st in streams) else None
+        intensity = (interleave([st.intensity for st in streams])
+                     if all(st.intensity is not None for st in streams) else None)
         keep = lengths > 0
         if not keep.all():  # cannot happen (a cluster holds its own points), kept for safety
             log.debug("densifier: %d empty sets dropped", (~keep).sum())
@@ -222,6 +223,18 @@ class SubvoxelDensifier(Densifier):
             points=out_pts, lengths=lengths, intensity=intensity, labels=labels,
             scan_index=scan_index, reference_index=reference_index, is_current=is_current,
         )
+
+
+class _Stream(NamedTuple):
+    """The points one stream of :meth:`SubvoxelDensifier.densify` takes, grouped by set (ascending):
+    ``rows`` ``(p,)`` int64 (scan rows, or reference rows), ``sets`` ``(p,)`` int64, ``points``
+    ``(p, 3)`` float32, ``labels`` ``(p,)`` int64, ``intensity`` ``(p,)`` float32 or None."""
+
+    rows: np.ndarray
+    sets: np.ndarray
+    points: np.ndarray
+    labels: np.ndarray
+    intensity: Optional[np.ndarray]
 
 
 def _empty_batch(scan: Scan, reference: ReferenceCloud) -> PointSetBatch:
