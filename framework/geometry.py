@@ -259,20 +259,23 @@ class CellLayout:
 class KeyTable:
     """A sorted table ``key -> slot`` with unique keys, updated incrementally.
 
-    Updates are merges (:meth:`insert`) and deletions (:meth:`remove`) of sorted
-    runs: O(M) memory moves plus O(n log M) searches for ``n`` changed entries,
-    never a re-sort or re-hash of the whole table.
+    Updates are merges (:meth:`insert`) of sorted runs and masked deletions: O(M) memory
+    moves plus O(n log M) searches for ``n`` changed entries, never a re-sort or re-hash of
+    the whole table.
 
     Attributes:
         layout: the key layout (cell size in grid voxels).
         keys: ``(M,)`` int64 sorted unique keys.
         slots: ``(M,)`` int64 row of each key in the owner's arrays.
+        ordered: True when the owner keeps its rows in this table's key order (``slots[i] == i``,
+            see :meth:`set_ordered`): readers then take table positions as rows, with no gather.
     """
 
     def __init__(self, layout: CellLayout) -> None:
         self.layout = layout
         self._keys = np.zeros(0, np.int64)
-        self.slots = np.zeros(0, np.int64)
+        self._slots: Optional[np.ndarray] = np.zeros(0, np.int64)
+        self._identity: Optional[np.ndarray] = None
         self._directory: Optional["CellDirectory"] = None
         self._lookup: Optional["PointLookup"] = None
 
@@ -285,6 +288,33 @@ class KeyTable:
         self._keys = value
         self._directory = None  # any change of the keys invalidates the cell directory and lookups
         self._lookup = None
+        self._identity = None
+
+    @property
+    def slots(self) -> np.ndarray:
+        if self._slots is not None:
+            return self._slots
+        if self._identity is None or len(self._identity) != len(self._keys):  # made only when asked for
+            self._identity = np.arange(len(self._keys), dtype=np.int64)
+        return self._identity
+
+    @slots.setter
+    def slots(self, value: np.ndarray) -> None:
+        self._slots = value
+
+    @property
+    def ordered(self) -> bool:
+        return self._slots is None
+
+    def set_ordered(self, keys: np.ndarray) -> None:
+        """The owner's rows are in key order: ``keys`` ``(M,)`` int64 sorted unique, row ``i`` has
+        ``keys[i]`` (no slot array is kept)."""
+        self.keys = keys
+        self._slots = None
+
+    def rows_of(self, pos: np.ndarray) -> np.ndarray:
+        """The owner's rows ``(n,)`` int64 at table positions ``pos`` ``(n,)`` int64."""
+        return pos if self._slots is None else self._slots[pos]
 
     def lookup(self, points: np.ndarray, grid: float) -> "PointLookup":
         """The voxels of ``points`` ``(N, 3)`` float32 (grid ``grid``) in this table, see :class:`PointLookup`.
@@ -339,7 +369,7 @@ class KeyTable:
         frame's propagation to its insert, which changes the keys and drops it)."""
         memo = self._lookup
         held = 0 if memo is None else sum(a.nbytes for a in (memo.points, memo.rows, memo.keys, memo.pos, memo.hit))
-        return self.keys.nbytes + self.slots.nbytes + held
+        return self.keys.nbytes + (0 if self._slots is None else self._slots.nbytes) + held
 
     def build(self, coords: np.ndarray, slots: np.ndarray) -> None:
         """Replace the table by ``(N, 3)`` grid coords (unique voxels) and their ``(N,)`` slots."""
@@ -368,20 +398,6 @@ class KeyTable:
         ``searchsorted(self.keys, keys)`` when the caller already has it."""
         if len(keys):
             self.keys, self.slots = merge_sorted(self.keys, self.slots, keys, slots, pos)
-
-    def remove(self, coords: np.ndarray) -> None:
-        """Delete the entries of ``(n, 3)`` voxels (absent ones are ignored)."""
-        if not len(coords):
-            return
-        pos = self.find(self.layout.keys(coords))
-        self.remove_positions(pos[pos >= 0])
-
-    def remove_positions(self, pos: np.ndarray) -> None:
-        """Delete the entries at table positions ``pos`` ``(n,)`` int64 (distinct)."""
-        if len(pos):
-            keep = np.ones(len(self.keys), bool)
-            keep[pos] = False
-            self.keys, self.slots = self.keys[keep], self.slots[keep]
 
     def box_query(self, lo: np.ndarray, hi: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Table positions of the voxels in the cells that cover grid boxes.
@@ -429,20 +445,6 @@ class KeyTable:
     def aligned(self, box_size: Sequence[int]) -> bool:
         """True when boxes of ``box_size`` grid voxels starting at multiples of it are unions of cells."""
         return all(int(b) % int(k) == 0 for b, k in zip(box_size, self.layout.k))
-
-    def reassign(self, coords: np.ndarray, slots: np.ndarray) -> None:
-        """Point the entries of ``(n, 3)`` existing voxels at new ``(n,)`` slots."""
-        if len(coords):
-            self.reassign_keys(self.layout.keys(coords), slots)
-
-    def reassign_keys(self, keys: np.ndarray, slots: np.ndarray) -> None:
-        """:meth:`reassign` for ``(n,)`` keys of this layout."""
-        if not len(keys):
-            return
-        pos = self.find(keys)
-        if (pos < 0).any():
-            raise RuntimeError("KeyTable.reassign: voxel not in the table (index out of sync)")
-        self.slots[pos] = slots
 
 
 def merge_sorted(table_keys: np.ndarray, table_slots: np.ndarray, keys: np.ndarray, slots: np.ndarray,
@@ -558,7 +560,7 @@ class CellDirectory:
         if len(mixed):
             mixed = mixed[run_starts(mixed)]
             count = self.starts[mixed + 1] - self.starts[mixed]
-            sub = np.take(labels, expand_ranges(self.starts[mixed], count))
+            sub = np.take(labels, expand_ranges(self.starts[mixed], count), mode="clip")
             seg = np.r_[0, np.cumsum(count)[:-1]]
             lmax[mixed] = np.maximum.reduceat(sub, seg)
             lmin[mixed] = np.minimum.reduceat(np.where(sub >= 0, sub, big), seg)
@@ -568,10 +570,10 @@ class CellDirectory:
 class VoxelIndex:
     """Key tables over one set of unique grid voxels, one per requested cell size.
 
-    The owner (the accumulator) calls :meth:`insert`, :meth:`remove` and
-    :meth:`reassign` with grid coordinates; consumers ask :meth:`table` for a
-    cell size: the first request builds that table from ``coords_fn`` (one
-    sort), later frames keep it up to date incrementally.
+    The owner (the accumulator) keeps its own table (the first one) up to date and calls
+    :meth:`renumber` after each change of its rows; consumers ask :meth:`table` for a cell
+    size: the first request builds that table from ``coords_fn`` (one sort), later frames
+    keep it up to date incrementally.
 
     Args:
         grid: grid voxel size in metres.
@@ -606,42 +608,21 @@ class VoxelIndex:
     def _others(self, known: Optional[KeyTable]):
         return [t for t in self.tables.values() if t is not known]
 
-    def insert(self, coords_fn, slots: np.ndarray, known: Optional[KeyTable] = None,
-               keys: Optional[np.ndarray] = None, pos: Optional[np.ndarray] = None) -> None:
-        """Add new voxels to every table. The owner may pass, for its table ``known``, the
-        voxels' sorted ``keys`` (``slots`` in the same order) and their ``searchsorted`` ``pos``;
-        the other tables get the voxels' coordinates from ``coords_fn()`` (called only if any)."""
-        if known is not None:
-            known.insert_sorted(keys, slots, pos)
+    def renumber(self, known: Optional[KeyTable], new_row_of, added_rows: np.ndarray, added_coords_fn) -> None:
+        """The owner rewrote its rows: every table but ``known`` (the owner's own, already up to
+        date) follows. ``new_row_of(rows)`` maps ``(n,)`` int64 old rows to their new rows (-1: the
+        voxel left); ``added_rows`` ``(a,)`` int64 are the rows of voxels new to the index, whose
+        grid coordinates ``added_coords_fn()`` returns (called only when another table exists)."""
         others = self._others(known)
-        if others and len(slots):
-            coords = coords_fn()
-            for tab in others:
-                tab.insert(coords, slots)
-
-    def remove(self, coords_fn, known: Optional[KeyTable] = None, pos: Optional[np.ndarray] = None) -> None:
-        """Delete voxels from every table: from ``known`` by table positions ``pos``, from the
-        others by the coordinates ``coords_fn()`` returns (computed only when there are others)."""
-        if known is not None:
-            known.remove_positions(pos)
-        others = self._others(known)
-        if others:
-            coords = coords_fn()
-            for tab in others:
-                tab.remove(coords)
-
-    def reassign(self, coords_fn, slots: np.ndarray, known: Optional[KeyTable] = None,
-                 keys: Optional[np.ndarray] = None) -> None:
-        """Point existing voxels at new ``slots``: in ``known`` found by their ``keys`` (``None``: the
-        owner has already re-pointed ``known``'s entries), in the others by the coordinates
-        ``coords_fn()`` returns."""
-        if known is not None and keys is not None:
-            known.reassign_keys(keys, slots)
-        others = self._others(known)
-        if others and len(slots):
-            coords = coords_fn()
-            for tab in others:
-                tab.reassign(coords, slots)
+        if not others:
+            return
+        coords = added_coords_fn() if len(added_rows) else None
+        for tab in others:
+            rows = new_row_of(tab.slots)
+            keep = rows >= 0
+            tab.keys, tab.slots = tab.keys[keep], rows[keep]  # the keys stay sorted: only entries leave
+            if coords is not None:
+                tab.insert(coords, added_rows)
 
     @property
     def nbytes(self) -> int:
@@ -681,7 +662,7 @@ def cell_slots(known: np.ndarray, cells: np.ndarray) -> np.ndarray:
         inside = ok if inside is None else inside & ok
         flat = c if flat is None else flat * dims[ax] + c
     rows = np.flatnonzero(inside)
-    out[rows] = np.take(dense, flat[rows])
+    out[rows] = np.take(dense, flat[rows], mode="clip")
     return out
 
 
@@ -782,8 +763,8 @@ class CellPlan:
             ranges = CellLabelRanges.of(table.directory(), labels)
         u = ranges.win_max.shape[1] - 2
         flat = np.minimum(self.col_cell, u + 1) + self.col_ncell * (u + 2)  # (g, 9)
-        g_max = np.take(ranges.win_max, flat).max(axis=1, initial=-1)
-        g_min = np.take(ranges.win_min, flat).min(axis=1, initial=np.iinfo(np.int64).max)
+        g_max = np.take(ranges.win_max, flat, mode="clip").max(axis=1, initial=-1)
+        g_min = np.take(ranges.win_min, flat, mode="clip").min(axis=1, initial=np.iinfo(np.int64).max)
         return replace(self, label_min=g_min, label_max=g_max)
 
     def own_cells(self, table: KeyTable) -> "CellPlan":
@@ -906,7 +887,7 @@ class LabelBoxes:
         mixed = cells[has & ~single]
         m_first, m_count = directory.starts[mixed], directory.starts[mixed + 1] - directory.starts[mixed]
         pos = expand_ranges(m_first, m_count)
-        lab = np.take(labels, pos)
+        lab = np.take(labels, pos, mode="clip")
         cell_of = np.repeat(mixed, m_count)
         keep = lab >= 0
         pos, lab, cell_of = pos[keep], lab[keep], cell_of[keep]
@@ -917,7 +898,7 @@ class LabelBoxes:
         runs = run_starts(mkey)
         m_cell = mkey[runs] // width
         per_cell += np.bincount(m_cell, minlength=u)
-        mp = np.take(xyz_t, pos, axis=1)
+        mp = np.take(xyz_t, pos, axis=1, mode="clip")
         m_lo = np.minimum.reduceat(mp, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
         m_hi = np.maximum.reduceat(mp, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
         # entries in cell order: a single cell's one entry at its start, a mixed cell's in label order
@@ -955,7 +936,7 @@ class LabelBoxes:
         r2 = np.float32(r2)
         gcount = plan.gcount[groups]
         rows = plan.order[expand_ranges(plan.starts[groups], gcount)]
-        q = [np.take(queries_t[ax], rows) for ax in range(3)]
+        q = [np.take(queries_t[ax], rows, mode="clip") for ax in range(3)]
         gfirst = np.r_[0, np.cumsum(gcount)[:-1]]
         es = self.entry_start[plan.col_cell[groups]]
         ee = self.entry_start[plan.col_cell[groups] + plan.col_ncell[groups]]
@@ -975,9 +956,9 @@ class LabelBoxes:
             e_first = np.r_[0, np.cumsum(n_ent)[:-1]]
             sel = expand_ranges(gfirst[several], gcount[several])  # positions in `rows`
             per_q = np.repeat(n_ent[several], gcount[several])
-            ent_q = np.take(ent, expand_ranges(np.repeat(e_first[several], gcount[several]), per_q))
+            ent_q = np.take(ent, expand_ranges(np.repeat(e_first[several], gcount[several]), per_q), mode="clip")
             at = np.repeat(sel, per_q)
-            pts = [(np.take(q[ax], at),) * 2 for ax in range(3)]
+            pts = [(np.take(q[ax], at, mode="clip"),) * 2 for ax in range(3)]
             reach_q = self._within(ent_q, pts, r2)
             lmin[sel], lmax[sel] = self._label_range(ent_q[reach_q], np.bincount(
                 np.repeat(np.arange(len(sel)), per_q)[reach_q], minlength=len(sel)))
@@ -988,7 +969,7 @@ class LabelBoxes:
         ``(lo, hi)`` ``(p,)`` float32; a point is a box with ``lo == hi``)."""
         d2 = None
         for ax, (lo, hi) in enumerate(box):
-            gap = np.maximum(np.take(self.lo[ax], ent) - hi, lo - np.take(self.hi[ax], ent))
+            gap = np.maximum(np.take(self.lo[ax], ent, mode="clip") - hi, lo - np.take(self.hi[ax], ent, mode="clip"))
             np.maximum(gap, 0, out=gap)
             gap *= gap
             d2 = gap if d2 is None else d2 + gap
@@ -1002,7 +983,7 @@ class LabelBoxes:
         lmax = np.full(len(counts), -1, np.int64)
         has = counts > 0
         if has.any():
-            lab = np.take(self.label, ent)
+            lab = np.take(self.label, ent, mode="clip")
             seg = np.r_[0, np.cumsum(counts)[:-1]][has]
             lmin[has] = np.minimum.reduceat(lab, seg)
             lmax[has] = np.maximum.reduceat(lab, seg)
@@ -1053,7 +1034,7 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float,
     count = np.zeros(len(first), np.int64)
     for j in range(3 if u else 0):
         at = np.minimum(first + j, u - 1)
-        count += (first + j < u) & (np.take(keys, at) <= last_key)
+        count += (first + j < u) & (np.take(keys, at, mode="clip") <= last_key)
     col_cell = np.ascontiguousarray(first.reshape(9, g).T)  # (g, 9) rows: later steps gather whole groups
     col_ncell = np.ascontiguousarray(count.reshape(9, g).T)
     col_lo = directory.starts[col_cell]

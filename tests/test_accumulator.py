@@ -200,12 +200,69 @@ def test_an_out_of_date_plan_is_not_applied():
             np.testing.assert_array_equal(a, b)
 
 
-def test_no_plan_where_the_insert_must_go_step_by_step():
-    rng = np.random.default_rng(13)
-    pts = scan(rng)
-    acc = VoxelWindowAccumulator(min_motion=1.0)
-    acc.insert(pts, np.full(len(pts), 8), np.ones(len(pts), np.float32), 0, pose_at(0.0))
-    assert acc.prepare_insert(pts, 1, pose_at(0.2)) is None  # the min-motion rule replaces the newest entry
-    assert acc.prepare_insert(pts, 1, pose_at(5.0)) is not None
-    acc.index.table((40, 40, 40))  # a table of another cell size is updated by coordinates
-    assert acc.prepare_insert(pts, 1, pose_at(5.0)) is None
+class WindowModel:
+    """The accumulator's rules, one voxel at a time in a dict: the reference the tests compare with."""
+
+    def __init__(self, num_scans, min_motion=0.0, grid=0.05, max_range=75.0):
+        self.n, self.min_motion, self.grid, self.max_range = num_scans, min_motion, grid, max_range
+        self.voxels, self.entries, self.seq = {}, [], 0
+
+    def insert(self, pts, lab, conf, frame, pose, inten):
+        centre, anchor = pose[:3, 3], pose[:3, 3].copy()
+        leaving = None
+        if self.min_motion > 0 and self.entries and np.linalg.norm(centre - self.entries[-1][1]) < self.min_motion:
+            leaving = self.entries.pop()
+            anchor = leaving[1]
+        elif len(self.entries) >= self.n:
+            leaving = self.entries.pop(0)
+        if leaving is not None:
+            self.voxels = {k: v for k, v in self.voxels.items() if v[5] != leaving[2]}
+        seen = set()
+        for i, p in enumerate(pts):
+            if not np.isfinite(p).all() or np.sum((p - centre.astype(np.float32)) ** 2) > self.max_range ** 2:
+                continue
+            key = tuple(np.floor(p / np.float32(self.grid)).astype(np.int64))
+            if key in seen:
+                continue  # the first point of a voxel wins within a scan
+            seen.add(key)
+            c = float(np.clip(np.nan_to_num(conf[i], nan=0.0), 0, 1)) if lab[i] >= 0 else 0.0
+            self.voxels[key] = (p, max(int(lab[i]), -1), c, frame, float(inten[i]), self.seq)
+        self.entries.append((frame, anchor, self.seq))
+        self.seq += 1
+
+
+def test_rows_follow_the_window_rules_and_the_key_order():
+    """Against :class:`WindowModel`, over overlapping scans with evictions, overwritten voxels, points
+    out of range, an empty scan, standing still under the min-motion rule and a second key table;
+    prepared and plain inserts alternate. The rows are in the primary table's key order."""
+    rng = np.random.default_rng(21)
+    for min_motion in (0.0, 0.5):
+        acc = VoxelWindowAccumulator(num_scans=3, min_motion=min_motion)
+        model = WindowModel(3, min_motion)
+        acc.index.table((40, 40, 40))  # a second (densifier-size) table follows every insert
+        # creeps from 1.4 to 1.7 (one entry: its anchor stays), 2.0 opens a new one; stands at 3.0-3.1
+        xs = [0.0, 0.7, 1.4, 1.5, 1.7, 2.0, 3.0, 3.1, 3.8, 4.5]
+        for f, x in enumerate(xs):
+            pts, lab, conf, inten = _labelled_scan(rng, f)
+            pts[:, 0] += x - 0.7 * f
+            if f == 6:
+                pts, lab, conf, inten = pts[:0], lab[:0], conf[:0], inten[:0]
+            pose = pose_at(x)
+            plan = acc.prepare_insert(pts, f, pose, inten) if f % 2 else None
+            acc.insert(pts, lab, conf, f, pose, inten, prepared=plan)
+            model.insert(pts, lab, conf, f, pose, inten)
+            check_index(acc)
+            ref = acc.reference()
+            tab = acc.index.tables[next(iter(acc.index.tables))]
+            assert tab.ordered and (np.diff(tab.keys) > 0).all()
+            np.testing.assert_array_equal(tab.keys, tab.layout.keys(voxel_coords(ref.points, acc.grid_size)))
+            got = {tuple(c): i for i, c in enumerate(voxel_coords(ref.points, acc.grid_size).tolist())}
+            assert set(got) == set(model.voxels)
+            rows = np.array([got[k] for k in model.voxels], np.int64)
+            want = list(zip(*model.voxels.values()))
+            np.testing.assert_array_equal(ref.points[rows], np.array(want[0], np.float32))
+            np.testing.assert_array_equal(ref.labels[rows], want[1])
+            np.testing.assert_allclose(ref.confidences[rows], want[2], atol=0)
+            np.testing.assert_array_equal(ref.frames[rows], want[3])
+            np.testing.assert_allclose(ref.intensity[rows], want[4], atol=0)
+            assert acc.frames_in_window == [e[0] for e in model.entries]

@@ -2,19 +2,24 @@
 
 World-frame points on a ``grid_size`` grid, one point per grid voxel (the
 newest point wins), each with label, confidence, frame index and intensity.
-Updated incrementally per frame:
+The rows are kept in the order of the primary key table (0.25 m cells, voxel keys
+ascending), so that the stages that read the reference cell by cell (the propagator,
+the densifier) read runs of consecutive rows and need no gather through the table.
+Updated incrementally per frame, in one pass per row array:
 
 * insert: the new scan's points (beyond ``max_range`` from the sensor dropped)
-  are de-duplicated on the grid; voxels already present are overwritten in
-  place, new voxels are appended and merged into the sorted key tables;
-* evict: the voxels still owned by the scan that left the window are deleted
-  by swap-remove (the tail rows fill the holes), so the arrays stay compact and
-  the reference cloud is a zero-copy view.
+  are de-duplicated on the grid; voxels already present take the new values,
+  new voxels are merged in at their key's place;
+* evict: the voxels still owned by the scan that left the window are dropped in
+  the same pass.
 
-No step re-sorts or re-hashes the whole cloud; memory is bounded by the window.
-:meth:`~VoxelWindowAccumulator.prepare_insert` does the label-free part of an insert and of
-its eviction ahead (the pipeline runs it beside the clusterer) without touching the reference;
-``insert(..., prepared=plan)`` then writes the rows and swaps in the prepared table.
+Each pass writes a second set of row arrays (the two sets alternate), never the
+arrays the reference cloud views, so the reference stays valid until the insert
+commits: :meth:`~VoxelWindowAccumulator.prepare_insert` does the label-free part
+(which rows go where; keys, points, frames, intensity) while the frame's other
+stages still read the reference (the pipeline runs it beside the clusterer), and
+``insert(..., prepared=plan)`` then only writes the labels and confidences. No step
+re-sorts or re-hashes the whole cloud; memory is bounded by the window.
 The :class:`~labelprop.geometry.VoxelIndex` travels as ``ReferenceCloud.index``:
 the propagator and the densifier read its 0.25 m table (built here); a stage
 asking for another cell size gets a table maintained incrementally from then on.
@@ -25,17 +30,16 @@ from __future__ import annotations
 import logging
 from collections import deque
 from dataclasses import dataclass
-from typing import Deque, Optional, Tuple
+from typing import Deque, Optional
 
 import numpy as np
 
 from labelprop.errors import ConfigError, DataError
-from labelprop.geometry import (
-    CellLayout, KeyTable, VoxelIndex, merge_sorted, row_view, run_starts, take_rows, voxel_coords,
-)
+from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, row_view, run_starts, voxel_coords
 from labelprop.registry import register
 from labelprop.stages import Accumulator
 from labelprop.types import ReferenceCloud
+from labelprop.workers import InThread
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +54,26 @@ class _Entry:
     seq: int
 
 
+class _Rows:
+    """One set of row arrays of capacity ``cap``: ``keys`` ``(cap,)`` int64 primary-table voxel keys,
+    ``xyz`` ``(cap, 3)`` float32, ``labels`` ``(cap,)`` int64, ``conf`` ``(cap,)`` float32, ``frames``
+    ``(cap,)`` int64, ``intensity`` ``(cap,)`` float32, ``seq`` ``(cap,)`` int32 (the row's window
+    entry, its :attr:`_Entry.seq`). Rows ``0 .. m - 1`` are live, in key order."""
+
+    FIELDS = (("keys", np.int64, ()), ("xyz", np.float32, (3,)), ("labels", np.int64, ()),
+              ("conf", np.float32, ()), ("frames", np.int64, ()), ("intensity", np.float32, ()),
+              ("seq", np.int32, ()))
+
+    def __init__(self, cap: int) -> None:
+        self.cap = int(cap)
+        for name, dtype, tail in self.FIELDS:
+            setattr(self, name, np.zeros((self.cap,) + tail, dtype))
+
+    @property
+    def nbytes(self) -> int:
+        return sum(getattr(self, name).nbytes for name, _, _ in self.FIELDS)
+
+
 @register("accumulator", "voxel_window")
 class VoxelWindowAccumulator(Accumulator):
     """Args:
@@ -62,7 +86,7 @@ class VoxelWindowAccumulator(Accumulator):
         instead of opening a new one (standing still does not flush the window).
     index_cell: cell size (m) of the key table built up front (the propagator's
         radius rounded up to the grid: 0.25 m for the defaults); other sizes are
-        built on first request.
+        built on first request. The rows follow this table's key order.
     """
 
     def __init__(
@@ -87,49 +111,38 @@ class VoxelWindowAccumulator(Accumulator):
         self.min_motion = float(min_motion)
         self.index_cell = float(index_cell)
         self._version = 0
+        self._plans = 0
         self.reset()
 
     # ----------------------------------------------------------------------------------
     def reset(self) -> None:
         self._m = 0
-        self._cap = 0
-        self._xyz = np.zeros((0, 3), np.float32)
-        self._labels = np.zeros(0, np.int64)
-        self._conf = np.zeros(0, np.float32)
-        self._frames = np.zeros(0, np.int64)
-        self._intensity = np.zeros(0, np.float32)
-        self._seq = np.zeros(0, np.int64)  # each row's window entry (its _Entry.seq)
+        self._sets = [_Rows(0), _Rows(0)]  # the live rows, and the set the next insert writes
+        self._live = 0
         self._next_seq = 0
         self._version += 1  # changes with every insert and reset (InsertPlan.matches)
         self._entries: Deque[_Entry] = deque()
         self.index = VoxelIndex(self.grid_size, self._live_coords)
         k = self.index.cells_for([self.index_cell] * 3)
         self._primary: KeyTable = self.index.table(k)
+        self._primary.set_ordered(self._rows.keys[:0])
 
-    _ROW_ARRAYS = ("_xyz", "_labels", "_conf", "_frames", "_intensity", "_seq")
+    @property
+    def _rows(self) -> _Rows:
+        return self._sets[self._live]
 
-    def _live_coords(self) -> Tuple[np.ndarray, np.ndarray]:
+    def _live_coords(self):
         m = self._m
-        return voxel_coords(self._xyz[:m], self.grid_size), np.arange(m, dtype=np.int64)
-
-    def _grow(self, need: int) -> None:
-        if need <= self._cap:
-            return
-        cap = max(need, int(self._cap * 1.5) + 1024)
-        for name in self._ROW_ARRAYS:
-            old = getattr(self, name)
-            new = np.zeros((cap,) + old.shape[1:], old.dtype)
-            new[: self._m] = old[: self._m]
-            setattr(self, name, new)
-        self._cap = cap
+        return voxel_coords(self._rows.xyz[:m], self.grid_size), np.arange(m, dtype=np.int64)
 
     # ----------------------------------------------------------------------------------
     def reference(self) -> ReferenceCloud:
-        """Zero-copy views of the live rows; valid until the next :meth:`insert`."""
-        m = self._m
+        """Zero-copy views of the live rows (in primary-table key order); valid until the next
+        :meth:`insert` commits."""
+        m, r = self._m, self._rows
         return ReferenceCloud(
-            points=self._xyz[:m], labels=self._labels[:m], confidences=self._conf[:m],
-            frames=self._frames[:m], intensity=self._intensity[:m], index=self.index,
+            points=r.xyz[:m], labels=r.labels[:m], confidences=r.conf[:m],
+            frames=r.frames[:m], intensity=r.intensity[:m], index=self.index,
         )
 
     @property
@@ -137,28 +150,25 @@ class VoxelWindowAccumulator(Accumulator):
         return [e.frame for e in self._entries]
 
     def memory_bytes(self) -> int:
-        """Bytes held: allocated point arrays, key tables and per-scan key lists."""
-        arrays = sum(getattr(self, n).nbytes for n in self._ROW_ARRAYS)
-        return arrays + self.index.nbytes
+        """Bytes held: both sets of row arrays and the key tables."""
+        return sum(rows.nbytes for rows in self._sets) + self.index.nbytes
 
     # ----------------------------------------------------------------------------------
     def prepare_insert(
         self, points: np.ndarray, frame: int, pose: np.ndarray, intensity: Optional[np.ndarray] = None
     ) -> Optional["InsertPlan"]:
         """The label-free part of inserting ``points`` ``(N, 3)`` float32 (world frame) and of the
-        eviction that follows: which voxels are kept and where their rows go, which rows leave the
-        window, and the primary key table after both (built in new arrays). Nothing changes: the
-        reference stays valid for this frame's other stages. The pipeline runs this beside the
-        clusterer; :meth:`insert` with ``prepared=`` the plan then only writes the rows.
-
-        Returns None when the plan cannot be made ahead (the min-motion rule replaces the newest
-        entry, or a stage asked for key tables of other cell sizes): :meth:`insert` then does
-        every step itself."""
+        eviction that follows: which voxels are kept and where every row goes, and the new keys,
+        points, frames and intensities, written into the row set the reference does not view.
+        Nothing the reference shows changes: it stays valid for this frame's other stages. The
+        pipeline runs this beside the clusterer; :meth:`insert` with ``prepared=`` the plan then
+        only writes the labels and confidences. Only the latest plan can be used (a second call
+        reuses the same arrays). None for an invalid pose (``insert`` raises the error)."""
         points = np.asarray(points, np.float32).reshape(-1, 3)
         pose = np.asarray(pose, np.float64)
         if pose.shape != (4, 4) or not np.isfinite(pose).all():
-            return None  # insert raises the error
-        return self._plan(points, int(frame), pose)
+            return None
+        return self._plan(points, int(frame), pose, intensity)
 
     def insert(
         self,
@@ -173,7 +183,7 @@ class VoxelWindowAccumulator(Accumulator):
         """Insert one scan. ``points`` ``(N, 3)`` world frame, ``labels`` ``(N,)`` int64,
         ``confidences`` ``(N,)`` in [0, 1], ``pose`` ``(4, 4)`` world <- lidar. ``prepared``: this
         scan's :meth:`prepare_insert`, used when nothing has changed since (same points, frame and
-        pose, no insert in between), else computed again."""
+        pose, no insert or other plan in between), else computed again."""
         points = np.asarray(points, np.float32).reshape(-1, 3)
         n = len(points)
         labels = np.asarray(labels, np.int64).reshape(-1)
@@ -186,16 +196,13 @@ class VoxelWindowAccumulator(Accumulator):
         pose = np.asarray(pose, np.float64)
         if pose.shape != (4, 4) or not np.isfinite(pose).all():
             raise DataError(f"accumulator.insert(frame {frame}): pose must be a finite (4, 4) matrix")
-        plan = prepared if (prepared is not None and len(self.index.tables) == 1
-                            and prepared.matches(self._version, points, int(frame), pose)) else None
+        plan = prepared if (prepared is not None
+                            and prepared.matches(self._version, self._plans, points, int(frame), pose)) else None
         if prepared is not None and plan is None:
             log.debug("frame %s: the prepared insert is out of date; computing it again", frame)
         if plan is None:
-            plan = self._plan(points, int(frame), pose)
-        if plan is None:
-            self._insert_in_steps(points, labels, confidences, int(frame), pose, intensity)
-        else:
-            self._commit(plan, points, labels, confidences, intensity)
+            plan = self._plan(points, int(frame), pose, intensity)
+        self._commit(plan, labels, confidences)
         self._version += 1
 
     def _kept_voxels(self, points: np.ndarray, pose: np.ndarray, frame: int):
@@ -221,17 +228,21 @@ class VoxelWindowAccumulator(Accumulator):
         sel, keys = sel[first], keys[first]
         return lookup, lookup.rows[sel], keys, lookup.pos[sel], lookup.hit[sel]
 
-    def _plan(self, points: np.ndarray, frame: int, pose: np.ndarray) -> Optional["InsertPlan"]:
+    def _plan(self, points: np.ndarray, frame: int, pose: np.ndarray,
+              intensity: Optional[np.ndarray]) -> "InsertPlan":
         """:meth:`prepare_insert` on checked arrays."""
-        if len(self.index.tables) > 1:
-            return None
+        m, live = self._m, self._rows
+        # the window: the min-motion rule replaces the newest entry (keeping its anchor), a full
+        # window drops the oldest; the entry that leaves loses the rows no new point takes over
+        anchor = pose[:3, 3].copy()
+        replaced = evicted = None
         if (self.min_motion > 0 and self._entries
                 and np.linalg.norm(pose[:3, 3] - self._entries[-1].anchor) < self.min_motion):
-            return None
-        if len(self._entries) > self.num_scans:
-            return None  # more than one entry to evict (cannot happen through insert)
-        tab = self._primary
-        m = self._m
+            replaced = self._entries[-1]
+            anchor = replaced.anchor
+        elif len(self._entries) >= self.num_scans:
+            evicted = self._entries[0]
+        leaving = replaced or evicted
         kept = self._kept_voxels(points, pose, frame)
         if kept is None:
             lookup_points = np.array(points, np.float32)
@@ -241,41 +252,45 @@ class VoxelWindowAccumulator(Accumulator):
             lookup, rows, keys, pos, old = kept
             lookup_points = lookup.points
         new = ~old
-        slots, n_new = self._slots(pos, old)
-        evicted = self._entries[0] if len(self._entries) >= self.num_scans else None
-        # the primary table after the insert (new voxels merged in), as KeyTable.insert_sorted does it
-        table_keys, table_slots = merge_sorted(tab.keys, tab.slots, keys[new], slots[new], pos[new])
-        m_all = m + n_new
-        holes = movers = np.zeros(0, np.int64)
-        new_m = m_all
-        if evicted is not None:
-            # the rows the leaving entry still owns after this insert (the voxels it overwrites change
-            # hands), then the swap-remove: the tail rows that stay fill the holes
-            dead = np.flatnonzero(self._seq[:m] == evicted.seq)
-            taken = np.zeros(m, bool)
-            taken[slots[old]] = True
-            dead = dead[~taken[dead]]
-            new_m, holes, movers = swap_remove(dead, m_all)
-            table_pos = table_positions(table_slots)
-            table_slots[table_pos[movers]] = holes
-            alive = np.ones(m_all, bool)
-            alive[table_pos[dead]] = False
-            table_keys, table_slots = table_keys[alive], table_slots[alive]
-        return InsertPlan(
-            version=self._version, points=lookup_points, frame=frame, pose=pose.copy(), rows=rows, slots=slots,
-            old=old, n_new=n_new, evicted=evicted, holes=holes, movers=movers, new_m=new_m,
-            table_keys=table_keys, table_slots=table_slots,
+        if leaving is not None:
+            dead_mask = live.seq[:m] == leaving.seq
+            dead_mask[pos[old]] = False  # taken over by this scan
+            dead = np.flatnonzero(dead_mask)
+        else:
+            dead = np.zeros(0, np.int64)
+        moves = RowMoves.of(m, dead, pos[new], pos[old])
+        plan = InsertPlan(
+            version=self._version, plan=self._plans + 1, points=lookup_points, frame=frame, pose=pose.copy(),
+            anchor=np.array(anchor, np.float64), seq=self._next_seq, replaced=replaced, evicted=evicted,
+            rows=rows, old=old, moves=moves,
         )
+        self._plans += 1
+        self._write_label_free(plan, points, keys, intensity)
+        return plan
 
-    def _slots(self, pos: np.ndarray, old: np.ndarray) -> Tuple[np.ndarray, int]:
-        """The row ``(k,)`` int64 each kept voxel is written to, and how many are new: a voxel already
-        in the primary table (``old``, at table position ``pos``) keeps its row, the new ones are
-        appended after the live rows in key order."""
-        slots = np.empty(len(pos), np.int64)
-        slots[old] = self._primary.slots[pos[old]]
-        n_new = len(pos) - int(np.count_nonzero(old))
-        slots[~old] = np.arange(self._m, self._m + n_new)
-        return slots, n_new
+    def _target(self, need: int) -> _Rows:
+        """The row set that is not live, with room for ``need`` rows (reallocated when short: nothing
+        reads it)."""
+        idle = 1 - self._live
+        if self._sets[idle].cap < need:
+            self._sets[idle] = _Rows(max(need, int(self._sets[idle].cap * 1.5) + 1024))
+        return self._sets[idle]
+
+    def _write_label_free(self, plan: "InsertPlan", points: np.ndarray, keys: np.ndarray,
+                          intensity: Optional[np.ndarray]) -> None:
+        """Keys, points, frames, intensity and window entries of the rows after ``plan``, into the idle set."""
+        mv, live = plan.moves, self._rows
+        out = self._target(mv.new_m)
+        new, old = ~plan.old, plan.old
+        pts = row_view(np.ascontiguousarray(points))
+        job = InThread(lambda: mv.apply(row_view(out.xyz), row_view(live.xyz), pts[plan.rows[new]], pts[plan.rows[old]]))
+        mv.apply(out.keys, live.keys, keys[new], None)  # a voxel taken over keeps its key
+        mv.apply(out.frames, live.frames, plan.frame, plan.frame)
+        inten = None if intensity is None else np.asarray(intensity, np.float32).reshape(-1)
+        v_new, v_old = (0.0, 0.0) if inten is None else (inten[plan.rows[new]], inten[plan.rows[old]])
+        mv.apply(out.intensity, live.intensity, v_new, v_old)
+        mv.apply(out.seq, live.seq, plan.seq, plan.seq)
+        job.result()
 
     def _row_values(self, labels: np.ndarray, confidences: np.ndarray, rows: np.ndarray):
         """Labels ``(k,)`` int64 (-1 for unknown) and confidences ``(k,)`` float32 in [0, 1] (0 where
@@ -286,142 +301,126 @@ class VoxelWindowAccumulator(Accumulator):
         lab[lab < 0] = -1
         return lab, cf
 
-    def _write_rows(self, slots: np.ndarray, points: np.ndarray, rows: np.ndarray, labels: np.ndarray,
-                    confidences: np.ndarray, frame: int, intensity: Optional[np.ndarray], seq: int) -> None:
-        """The scan's ``rows`` into the row arrays at ``slots`` (existing voxels overwritten in place)."""
-        lab, cf = self._row_values(labels, confidences, rows)
-        row_view(self._xyz)[slots] = row_view(np.ascontiguousarray(points))[rows]
-        self._labels[slots] = lab
-        self._conf[slots] = cf
-        self._frames[slots] = int(frame)
-        self._intensity[slots] = 0.0 if intensity is None else np.asarray(intensity, np.float32)[rows]
-        self._seq[slots] = seq
-
-    def _move_rows(self, holes: np.ndarray, movers: np.ndarray) -> None:
-        """Row ``movers[i]`` into row ``holes[i]``, in every row array."""
-        if len(holes):
-            for name in self._ROW_ARRAYS:
-                arr = getattr(self, name)
-                arr = row_view(arr) if arr.ndim == 2 else arr
-                arr[holes] = arr[movers]
-
-    def _new_entry(self, frame: int, anchor: np.ndarray) -> _Entry:
-        seq = self._next_seq
-        self._next_seq += 1
-        return _Entry(int(frame), anchor, seq)
-
-    def _commit(self, plan: "InsertPlan", points: np.ndarray, labels: np.ndarray, confidences: np.ndarray,
-                intensity: Optional[np.ndarray]) -> None:
-        """Apply a plan: the rows written, the leaving entry's rows swap-removed, the table replaced."""
-        entry = self._new_entry(plan.frame, plan.pose[:3, 3].copy())
-        self._grow(self._m + plan.n_new)
-        if len(plan.rows):
-            self._write_rows(plan.slots, points, plan.rows, labels, confidences, plan.frame, intensity, entry.seq)
-        self._move_rows(plan.holes, plan.movers)
-        self._primary.keys, self._primary.slots = plan.table_keys, plan.table_slots
-        self._m = plan.new_m
-        self._entries.append(entry)
-        if plan.evicted is not None:
+    def _commit(self, plan: "InsertPlan", labels: np.ndarray, confidences: np.ndarray) -> None:
+        """Apply a plan: labels and confidences into the idle set, which becomes the live one."""
+        mv, live = plan.moves, self._rows
+        out = self._sets[1 - self._live]
+        lab, cf = self._row_values(labels, confidences, plan.rows)
+        new, old = ~plan.old, plan.old
+        mv.apply(out.labels, live.labels, lab[new], lab[old])
+        mv.apply(out.conf, live.conf, cf[new], cf[old])
+        self._live = 1 - self._live
+        self._m = mv.new_m
+        self._primary.set_ordered(out.keys[:mv.new_m])
+        self.index.renumber(self._primary, mv.new_row_of, mv.new_at,
+                            lambda: voxel_coords(out.xyz[mv.new_at], self.grid_size))
+        self._next_seq = plan.seq + 1
+        if plan.replaced is not None:
+            self._entries.pop()
+        elif plan.evicted is not None:
             self._entries.popleft()
+        self._entries.append(_Entry(plan.frame, plan.anchor, plan.seq))
 
-    def _insert_in_steps(self, points: np.ndarray, labels: np.ndarray, confidences: np.ndarray, frame: int,
-                         pose: np.ndarray, intensity: Optional[np.ndarray]) -> None:
-        """The insert without a plan (min-motion replacement, or key tables of other sizes to keep):
-        each step on the live arrays and every table."""
-        centre = pose[:3, 3]
-        # window bookkeeping: the min-motion rule replaces the newest entry
-        anchor = centre.copy()
-        if self.min_motion > 0 and self._entries:
-            last = self._entries[-1]
-            if np.linalg.norm(centre - last.anchor) < self.min_motion:
-                self._evict(self._entries.pop())
-                anchor = last.anchor
-        entry = self._new_entry(frame, anchor)
-        kept = self._kept_voxels(points, pose, frame)
-        if kept is not None:
-            tab = self._primary
-            _, rows, keys, pos, old = kept
-            new = ~old  # positions double as the merge positions of the new voxels
-            slots, n_new = self._slots(pos, old)
-            self._grow(self._m + n_new)
-            self._m += n_new
-            self._write_rows(slots, points, rows, labels, confidences, frame, intensity, entry.seq)
-            self.index.insert(lambda: voxel_coords(take_rows(points, rows[new]), self.grid_size), slots[new],
-                              known=tab, keys=keys[new], pos=pos[new])
-        self._entries.append(entry)
-        while len(self._entries) > self.num_scans:
-            self._evict(self._entries.popleft())
 
-    def _evict(self, entry: _Entry) -> None:
-        """Delete the voxels ``entry`` still owns (newer scans may have taken some over): the rows
-        that carry its insertion number, found by one pass over them, no key search."""
-        m = self._m
-        dead = np.flatnonzero(self._seq[:m] == entry.seq)  # sorted rows
-        if not len(dead):
-            return
-        tab = self._primary
-        new_m, holes, movers = swap_remove(dead, m)
-        table_pos = table_positions(tab.slots)
-        tab.slots[table_pos[movers]] = holes  # before the deletion shifts the positions
-        # the other tables (a stage asked for another cell size) by coordinates, read before the rows move
-        self.index.remove(lambda: voxel_coords(self._xyz[dead], self.grid_size), known=tab, pos=table_pos[dead])
-        if len(holes):
-            self._move_rows(holes, movers)
-            self.index.reassign(lambda: voxel_coords(self._xyz[holes], self.grid_size), holes, known=tab)
-        self._m = new_m
+@dataclass
+class RowMoves:
+    """Where the rows go in one insert: ``m`` live rows, of which the sorted ``dead`` ``(d,)`` int64
+    leave; ``new_at`` ``(a,)`` int64 (ascending) the rows of the voxels merged in, ``old_at``
+    ``(o,)`` int64 the new rows of the live rows ``old_rows`` a new point takes over; ``src``
+    ``(new_m,)`` int64 the live row each new row comes from (any row where ``new_at``), ``new_m``
+    the row count after."""
+
+    m: int
+    dead: np.ndarray
+    merge_pos: np.ndarray
+    new_at: np.ndarray
+    old_rows: np.ndarray
+    old_at: np.ndarray
+    src: np.ndarray
+    new_m: int
+
+    @staticmethod
+    def of(m: int, dead: np.ndarray, merge_pos: np.ndarray, old_rows: np.ndarray) -> "RowMoves":
+        """``merge_pos`` ``(a,)`` int64 ascending: where each new voxel merges in (its key's
+        ``searchsorted`` position among the live rows); ``old_rows`` ``(o,)`` int64 live rows taken
+        over (not in ``dead``)."""
+        n_new = len(merge_pos)
+        new_m = m - len(dead) + n_new
+        # a new voxel lands after the live rows before it that stay, and after the new voxels before it
+        new_at = merge_pos - np.searchsorted(dead, merge_pos) + np.arange(n_new, dtype=np.int64)
+        moves = RowMoves(m, dead, merge_pos, new_at, old_rows, np.zeros(0, np.int64), np.zeros(0, np.int64), new_m)
+        moves.old_at = moves.new_row_of(old_rows)
+        if len(dead) or n_new:
+            is_new = np.zeros(new_m, bool)
+            is_new[new_at] = True
+            src = np.zeros(new_m, np.int64)
+            if len(dead):
+                alive = np.ones(m, bool)
+                alive[dead] = False
+                src[~is_new] = np.flatnonzero(alive)
+            else:
+                src[~is_new] = np.arange(m, dtype=np.int64)
+            moves.src = src
+        else:
+            moves.src = np.arange(m, dtype=np.int64)
+        return moves
+
+    def new_row_of(self, rows: np.ndarray) -> np.ndarray:
+        """The new row ``(n,)`` int64 of live ``rows`` ``(n,)`` int64, -1 for the dead ones."""
+        rows = np.asarray(rows, np.int64)
+        out = rows - np.searchsorted(self.dead, rows) + np.searchsorted(self.merge_pos, rows, side="right")
+        if len(self.dead):
+            at = np.minimum(np.searchsorted(self.dead, rows), len(self.dead) - 1)
+            out[self.dead[at] == rows] = -1
+        return out
+
+    def apply(self, out: np.ndarray, live: np.ndarray, new_values, old_values) -> None:
+        """One row array after the move: ``out[:new_m]`` from ``live[:m]``, then ``new_values`` (array
+        or scalar) at ``new_at`` and ``old_values`` (or None: kept) at ``old_at``."""
+        dst = out[:self.new_m]
+        if self.m:
+            np.take(live[:self.m], self.src, out=dst, mode="clip")  # src is valid: no bounds test (2x faster)
+        dst[self.new_at] = new_values
+        if old_values is not None:
+            dst[self.old_at] = old_values
 
 
 @dataclass
 class InsertPlan:
     """The label-free part of one :meth:`VoxelWindowAccumulator.insert` (see ``prepare_insert``).
 
-    ``version``, ``points`` (a copy, ``(N, 3)`` float32), ``frame`` and ``pose`` identify the state
-    and the scan it was made for. ``rows`` ``(k,)`` int64 scan rows kept (one per voxel, in voxel-key
-    order), ``slots`` ``(k,)`` int64 the row each is written to
-    (existing voxels: their row; new ones: appended), ``old`` ``(k,)`` bool existing voxels,
-    ``n_new`` their complement's count; ``evicted``: the entry that leaves the window (or None),
-    ``holes``/``movers`` ``(e,)`` int64 the swap-remove of its rows (row ``movers[i]`` into
-    ``holes[i]``), ``new_m`` the row count after; ``table_keys``/``table_slots`` ``(new_m,)``
-    int64 the primary table after the insert and the eviction."""
+    ``version`` (the accumulator's state), ``plan`` (its number: only the latest plan's arrays are
+    in the idle row set), ``points`` (a copy, ``(N, 3)`` float32), ``frame`` and ``pose`` identify
+    what it was made for. ``anchor`` ``(3,)`` float64 and ``seq`` are the new window entry's;
+    ``replaced`` (min-motion rule) or ``evicted`` (full window) the entry that leaves, or None;
+    ``rows`` ``(k,)`` int64 the scan rows kept (one per voxel, in voxel-key order), ``old`` ``(k,)``
+    bool those whose voxel is already live; ``moves`` where every row goes."""
 
     version: int
+    plan: int
     points: np.ndarray
     frame: int
     pose: np.ndarray
-    rows: np.ndarray
-    slots: np.ndarray
-    old: np.ndarray
-    n_new: int
+    anchor: np.ndarray
+    seq: int
+    replaced: Optional[_Entry]
     evicted: Optional[_Entry]
-    holes: np.ndarray
-    movers: np.ndarray
-    new_m: int
-    table_keys: np.ndarray
-    table_slots: np.ndarray
+    rows: np.ndarray
+    old: np.ndarray
+    moves: RowMoves
 
-    def matches(self, version: int, points: np.ndarray, frame: int, pose: np.ndarray) -> bool:
-        """True when made for this scan (equal points, frame and pose) on the accumulator's current state."""
-        return (version == self.version and frame == self.frame and np.array_equal(pose, self.pose)
-                and np.array_equal(points, self.points, equal_nan=True))
-
-
-def swap_remove(dead: np.ndarray, m: int) -> Tuple[int, np.ndarray, np.ndarray]:
-    """Deleting the sorted distinct rows ``dead`` ``(e,)`` int64 of ``m`` rows by swap-remove:
-    ``(new_m, holes, movers)``, the live rows after, and the tail rows that stay (``movers``) moved
-    into the dead rows below ``new_m`` (``holes``), both ``(h,)`` int64 ascending, so that the rows
-    stay compact without shifting the others."""
-    new_m = m - len(dead)
-    tail_dead = np.zeros(len(dead), bool)
-    tail_dead[dead[dead >= new_m] - new_m] = True
-    return new_m, dead[dead < new_m], np.arange(new_m, m)[~tail_dead]
+    def matches(self, version: int, plan: int, points: np.ndarray, frame: int, pose: np.ndarray) -> bool:
+        """True when made for this scan (bitwise equal points, equal frame and pose) on the
+        accumulator's current state, and still its latest plan."""
+        return (version == self.version and plan == self.plan and frame == self.frame
+                and np.array_equal(pose, self.pose) and same_bits(points, self.points))
 
 
-def table_positions(slots: np.ndarray) -> np.ndarray:
-    """Each row's position ``(m,)`` int64 in a key table whose ``slots`` ``(m,)`` cover rows 0..m-1
-    (one scatter): the entries of rows to move or delete are found without searching their keys."""
-    pos = np.empty(len(slots), np.int64)
-    pos[slots] = np.arange(len(slots), dtype=np.int64)
-    return pos
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two float32 arrays hold the same bits (equal shapes; NaN equals the same NaN): an
+    integer comparison, several times faster than ``array_equal(..., equal_nan=True)``."""
+    a, b = np.ascontiguousarray(a, np.float32), np.ascontiguousarray(b, np.float32)
+    return a.shape == b.shape and bool(np.array_equal(a.view(np.uint32), b.view(np.uint32)))
 
 
 def layout_for(grid: float, cell: float) -> CellLayout:

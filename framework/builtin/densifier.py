@@ -124,7 +124,7 @@ class SubvoxelDensifier(Densifier):
             table = index.any_table(tuple(int(v) for v in k))
             if len(table) == len(reference):
                 pos, counts = table.box_query(cells * k, cells * k + (k - 1))
-                rows = table.slots[pos]
+                rows = table.rows_of(pos)
                 if not table.aligned(k):  # the cells overhang the voxel: keep the voxel's own points
                     owner = np.repeat(np.arange(len(cells)), counts)
                     g = voxel_coords(reference.points[rows], index.grid)

@@ -75,8 +75,8 @@ class RadiusVotePropagator(Propagator):
     hash_cell: ``radius`` (cells of the radius) or ``search_voxel`` (cells of
         exactly ``search_voxel``, all 27 neighbours visited; slower, same result).
     max_pairs: candidate pairs per processing chunk (bounds memory).
-    workers: processes sharing each frame (a worker looks the scan up while this process gathers
-        the reference; then the plan, label ranges and both passes are split), the reference and
+    workers: processes sharing each frame (a worker looks the scan up while this process shares
+        the reference and its cells; then the plan, label reach and both passes are split), the reference and
         the queries in shared memory: 1 (default) runs everything in
         this process, ``n > 1`` adds ``n - 1`` worker processes, 0 one process per CPU. Results are
         identical; on 2 cores 2 workers take ~30 % off that part (docs/performance.md). Frames of
@@ -86,10 +86,9 @@ class RadiusVotePropagator(Propagator):
     After each call, ``step_seconds`` holds the wall time of its steps (``lookup``: the scan's
     voxel keys and table positions, which the accumulator's insert then reuses; ``reference``,
     ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``; with workers, a worker does
-    the lookup and the table's cell directory while this process gathers the reference (``lookup``
-    is then the hand-over and what is left to wait), then the per-cell label ranges while this
-    process shares the queries (``share``: the frame's arrays into shared memory; ``label_ranges``
-    includes what is left to wait for the ranges), ``wait``: for the workers after this process's
+    the lookup while this process takes the reference, the table's cell directory and the per-cell
+    label ranges into shared memory (``lookup`` is then the hand-over and what is left to wait),
+    ``share``: the queries into shared memory, ``wait``: for the workers after this process's
     part, ``collect``: the results back, the query-side steps being this process's part);
     ``labelprop-bench`` reports their medians.
     """
@@ -194,23 +193,32 @@ class RadiusVotePropagator(Propagator):
 
     def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int,
                           shared: Optional[SharedArrays] = None) -> "_Voters":
-        """Reference attributes in table order (one gather per frame, so that a block's
-        candidates, runs of consecutive table positions, are read sequentially); into ``shared``
-        arrays when workers read them too."""
-        slots = table.slots
-        m = len(slots)
+        """Reference attributes in table order (so that a block's candidates, runs of consecutive
+        table positions, are read sequentially): the reference's own arrays when its rows follow the
+        table (:attr:`KeyTable.ordered`, the accumulator's), else one gather per frame; into
+        ``shared`` arrays when workers read them too."""
+        m = len(table)
 
         def alloc(name, shape, dtype):
             return np.empty(shape, dtype) if shared is None else shared.array(name, shape, dtype)
 
         pts = np.asarray(reference.points, np.float32)
+        labels = np.asarray(reference.labels, np.int64)
+        confidences = np.asarray(reference.confidences, np.float32)
         xyz = alloc("xyz_t", (3, m), np.float32)
-        for ax in range(3):  # straight into (3, M) rows: no (M, 3) gather and transposed copy
-            np.take(pts[:, ax], slots, out=xyz[ax], mode="clip")
-        lab = alloc("voter_labels", (m,), np.int64)
-        np.take(np.asarray(reference.labels, np.int64), slots, out=lab, mode="clip")
-        conf = alloc("conf", (m,), np.float32)
-        np.take(np.asarray(reference.confidences, np.float32), slots, out=conf, mode="clip")
+        if table.ordered:
+            xyz[:] = pts.T  # the (3, M) rows the query side reads per axis: one transposed copy
+            lab, conf = labels, confidences  # read only (a copy below if some cannot vote)
+            if shared is not None:
+                lab, conf = shared.put("voter_labels", labels), shared.put("conf", confidences)
+        else:
+            slots = table.slots
+            for ax in range(3):  # straight into (3, M) rows: no (M, 3) gather and transposed copy
+                np.take(pts[:, ax], slots, out=xyz[ax], mode="clip")
+            lab = alloc("voter_labels", (m,), np.int64)
+            np.take(labels, slots, out=lab, mode="clip")
+            conf = alloc("conf", (m,), np.float32)
+            np.take(confidences, slots, out=conf, mode="clip")
         # most voters have confidence 1 (ground truth; labels settled by a sure vote): their radii are two
         # constants, and only the others go through the per-voter formula (same operations, same values)
         sure_conf = conf == np.float32(1.0)
@@ -235,6 +243,8 @@ class RadiusVotePropagator(Propagator):
         bad = np.flatnonzero(invalid)  # usually few (none in the oracle); half the points of sparse real scans
         r2[bad] = -1.0
         r2_in[bad] = -1.0
+        if len(bad) and lab is labels:
+            lab = labels.copy()  # never the reference's own labels
         lab[bad] = -1
         return _Voters(xyz, r2, r2_in, lab, conf)
 
@@ -284,8 +294,8 @@ class RadiusVotePropagator(Propagator):
                          out: Propagation, parts: int, lap: "_Laps") -> Propagation:
         """The frame over ``parts`` processes, all reading its arrays from shared memory. A worker
         looks the scan up in the table (:func:`labelprop.geometry.lookup_arrays`) while this process
-        gathers the reference; then this one does part 0 of the query side, the workers the others,
-        each writing its queries' results into shared memory."""
+        shares the reference, the cell directory and the label ranges; then this one does part 0 of
+        the query side, the workers the others, each writing its queries' results into shared memory."""
         if self._shared is None:
             self._shared = SharedArrays()
             self._pool = WorkerPool(self.workers - 1)
@@ -305,37 +315,27 @@ class RadiusVotePropagator(Propagator):
                     lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting
                     voters = self._sorted_reference(table, reference, C, shared=sh)
                     lap("reference")
-                    ((found, cells),) = pending.wait()
+                    cells = self._share_cells(table, voters, sh)
+                    lap("label_ranges")
+                    (found,) = pending.wait()
                 v = sh.views()
                 lookup = table.remember_lookup(points, grid, *(v[k][:found].copy() for k in (
                     "lk_rows", "lk_keys", "lk_pos", "lk_hit")))
-                table.remember_directory(CellDirectory(v["cell_keys"][:cells].copy(), v["starts"][:cells + 1].copy()))
-            else:  # looked up before on this table: the directory is this process's
+            else:  # looked up before on this table (by this process)
                 voters = self._sorted_reference(table, reference, C, shared=sh)
                 lap("reference")
-                directory = table.directory()
-                cells = len(directory.cell_keys)
-                v = sh.views()
-                v["cell_keys"][:cells], v["starts"][:cells + 1] = directory.cell_keys, directory.starts
+                cells = self._share_cells(table, voters, sh)
+                lap("label_ranges")
                 found = len(lookup.rows)
+                v = sh.views()
                 v["lk_rows"][:found], v["lk_keys"][:found], v["lk_pos"][:found] = lookup.rows, lookup.keys, lookup.pos
             lap("lookup")
             if not len(lookup.rows):
                 return out
-            ranges = contextlib.nullcontext()
-            if self.confidence == "sum":  # a worker reduces the voters' labels per cell, once for all the parts,
-                sh.array("win_min", (4, cells + 2), np.int64)  # while this process hands the queries over
-                sh.array("win_max", (4, cells + 2), np.int64)
-                ranges = self._pool.run(ranges_part, sh, 2, cells=cells)
-            with ranges:
-                np.take(row_view(points), lookup.rows,
-                        out=row_view(sh.array("queries", (len(lookup.rows), 3), np.float32)))
-                sh.array("out_labels", (len(points),), np.int64).fill(-1)
-                sh.array("out_conf", (len(points),), np.float32).fill(0.0)
-                lap("share")
-                if self.confidence == "sum":
-                    ranges.wait()
-                    lap("label_ranges")
+            np.take(row_view(points), lookup.rows, out=row_view(sh.array("queries", (len(lookup.rows), 3), np.float32)), mode="clip")
+            sh.array("out_labels", (len(points),), np.int64).fill(-1)
+            sh.array("out_conf", (len(points),), np.float32).fill(0.0)
+            lap("share")
             params = {k: getattr(self, k) for k in ("d_p", "search_voxel", "min_weight", "kernel", "confidence",
                                                      "hash_cell", "max_pairs")}
             task = dict(params=params, layout=table.layout.k, grid=grid, table_size=len(table),
@@ -351,6 +351,19 @@ class RadiusVotePropagator(Propagator):
         out.confidences[:] = views["out_conf"]
         lap("collect")
         return out
+
+    def _share_cells(self, table: KeyTable, voters: "_Voters", sh: SharedArrays) -> int:
+        """The table's cell directory and (``confidence="sum"``) the voters' per-cell label ranges
+        (:class:`~labelprop.geometry.CellLabelRanges`), once for all the parts, into ``sh`` (this
+        process computes them while a worker looks the scan up). Returns the number of cells."""
+        directory = table.directory()
+        u = len(directory.cell_keys)
+        v = sh.views()
+        v["cell_keys"][:u], v["starts"][:u + 1] = directory.cell_keys, directory.starts
+        if self.confidence == "sum":
+            CellLabelRanges.of(directory, voters.voter_labels, out=(
+                sh.array("win_min", (4, u + 2), np.int64), sh.array("win_max", (4, u + 2), np.int64)))
+        return u
 
     def worker_cpu_seconds(self) -> float:
         """CPU seconds the worker processes have used so far (0 without workers; see
@@ -404,26 +417,14 @@ def usable_cpus() -> int:
 
 
 def lookup_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, layout,
-                grid: float) -> Tuple[int, int]:
+                grid: float) -> int:
     """Worker task: the scan's lookup (:func:`labelprop.geometry.lookup_arrays`) in the frame's table
-    into the shared ``lk_*`` arrays, and the table's cell directory into ``cell_keys`` and ``starts``.
-    Returns the number of finite points and of cells (the arrays' used lengths)."""
+    into the shared ``lk_*`` arrays. Returns the number of finite points (their used length)."""
     layout = CellLayout(tuple(layout))
     rows, keys, pos, hit = lookup_arrays(layout, arrays["table_keys"], arrays["points"], grid)
     f = len(rows)
     arrays["lk_rows"][:f], arrays["lk_keys"][:f], arrays["lk_pos"][:f], arrays["lk_hit"][:f] = rows, keys, pos, hit
-    directory = CellDirectory.of_keys(arrays["table_keys"], layout)
-    u = len(directory.cell_keys)
-    arrays["cell_keys"][:u], arrays["starts"][:u + 1] = directory.cell_keys, directory.starts
-    return f, u
-
-
-def ranges_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, cells: int) -> int:
-    """Worker task: the voters' label ranges per cell (:class:`labelprop.geometry.CellLabelRanges`)
-    into the shared ``win_min`` and ``win_max``, once for every part of the frame."""
-    directory = CellDirectory(arrays["cell_keys"][:cells], arrays["starts"][:cells + 1])
-    CellLabelRanges.of(directory, arrays["voter_labels"], out=(arrays["win_min"], arrays["win_max"]))
-    return cells
+    return f
 
 
 def solve_queries(prop: RadiusVotePropagator, table: "_TableView", grid: float, queries: np.ndarray,
@@ -588,17 +589,17 @@ class _Job:
         sure = np.zeros(len(rows), np.int32)
         for stage in ADJACENT:  # the nearest entries first; later ones only for the queries still open
             pos = self.q_pos[rows]
-            q = [np.take(self.q_t[ax], rows) for ax in range(3)]
+            q = [np.take(self.q_t[ax], rows, mode="clip") for ax in range(3)]
             for off in stage:
                 at = pos + off
                 inside = (at >= 0) & (at < m)
                 np.clip(at, 0, m - 1, out=at)
                 d2 = None
                 for ax in range(3):  # the same float32 operations as block_sq_dists
-                    diff = np.take(xyz_t[ax], at) - q[ax]
+                    diff = np.take(xyz_t[ax], at, mode="clip") - q[ax]
                     diff *= diff
                     d2 = diff if d2 is None else d2 + diff
-                sure += inside & (d2 <= np.take(r2_in, at))
+                sure += inside & (d2 <= np.take(r2_in, at, mode="clip"))
             decided = sure >= self.prop.sure_votes
             self.settle_uniform(rows[decided])
             self.done[rows[decided]] = True
@@ -612,7 +613,7 @@ class _Job:
         p = self.prop
         for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs,
                                    plan=plan.subset(active).own_cells(self.table)):
-            d2 = block_sq_dists(block, self.q_t, np.take(xyz_t, block.cand, axis=1))
+            d2 = block_sq_dists(block, self.q_t, np.take(xyz_t, block.cand, axis=1, mode="clip"))
             resolved = self.resolve_uniform(block, d2, np.ones(block.rows.shape, bool))
             self.done[block.rows[resolved]] = True
 
@@ -630,7 +631,7 @@ class _Job:
         ``uniform`` ``(k, s)`` with at least ``sure_votes`` sure votes (d^2 <= r2_in) among the block's
         candidates (``d2`` ``(k, Cn)``), settled by :meth:`settle_uniform`."""
         seg = np.r_[0, np.cumsum(block.counts)[:-1]]
-        sure = np.add.reduceat(d2 <= np.take(self.voters.r2_in, block.cand)[None, :], seg, axis=1, dtype=np.int32)
+        sure = np.add.reduceat(d2 <= np.take(self.voters.r2_in, block.cand, mode="clip")[None, :], seg, axis=1, dtype=np.int32)
         resolved = uniform & (sure >= self.prop.sure_votes)
         self.settle_uniform(block.rows[resolved])
         return resolved
@@ -644,11 +645,11 @@ class _Job:
         kernel = np.exp if p.kernel == "exp" else np.exp2
         mw = np.float32(p.min_weight)
         cand = block.cand
-        d2 = block_sq_dists(block, self.q_t, np.take(v.xyz_t, cand, axis=1))  # (k, Cn)
-        r2_c = np.take(v.r2, cand)
-        conf_c = np.take(v.conf, cand)
+        d2 = block_sq_dists(block, self.q_t, np.take(v.xyz_t, cand, axis=1, mode="clip"))  # (k, Cn)
+        r2_c = np.take(v.r2, cand, mode="clip")
+        conf_c = np.take(v.conf, cand, mode="clip")
         # (Cn,) sub-group * C + label; candidates that cannot vote (label -1) have r2 < 0 and are never read
-        code_c = block.owner() * C + np.take(v.voter_labels, cand)
+        code_c = block.owner() * C + np.take(v.voter_labels, cand, mode="clip")
         k, s = block.rows.shape
         nc = k * s
         resolved = None
@@ -674,12 +675,12 @@ class _Job:
             if not len(cc):
                 continue
             # the same float32 operations as weights(): conf * K(-(d2 / d_p^2))
-            w = np.take(d2[j], cc)
+            w = np.take(d2[j], cc, mode="clip")
             np.multiply(w, neg_scale, out=w)
             kernel(w, out=w)
-            cj = np.take(conf_c, cc)
+            cj = np.take(conf_c, cc, mode="clip")
             np.multiply(cj, w, out=w)
-            idx = np.take(code_c, cc)
+            idx = np.take(code_c, cc, mode="clip")
             keep = w > mw
             if not keep.all():
                 idx, w, cj = idx[keep], w[keep], cj[keep]
