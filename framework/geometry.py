@@ -155,6 +155,13 @@ def finite_rows(points: np.ndarray) -> Tuple[np.ndarray, bool]:
     return np.flatnonzero(np.isfinite(pts).all(axis=1)), False
 
 
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two float32 arrays hold the same bits (equal shapes; NaN equals the same NaN): an
+    integer comparison, several times faster than ``array_equal(..., equal_nan=True)``."""
+    a, b = np.ascontiguousarray(a, np.float32), np.ascontiguousarray(b, np.float32)
+    return a.shape == b.shape and bool(np.array_equal(a.view(np.uint32), b.view(np.uint32)))
+
+
 def run_starts(sorted_values: np.ndarray) -> np.ndarray:
     """``(u,)`` int64 first position of each run of equal values in a sorted ``(n,)`` array."""
     head = np.empty(len(sorted_values), bool)
@@ -322,8 +329,8 @@ class KeyTable:
         The stages of one frame ask for the same scan (the propagator for its queries, the
         accumulator before inserting it): the last result is kept, with a copy of the points,
         and returned again for points equal to those while the table's keys are unchanged, so
-        the keys are computed, sorted and searched once per frame. The comparison (a fraction of
-        a millisecond) makes a changed or reused buffer safe: it is looked up again.
+        the keys are computed, sorted and searched once per frame. The comparison (bit for bit,
+        a fraction of a millisecond) makes a changed or reused buffer safe: it is looked up again.
         """
         pts = np.asarray(points, np.float32).reshape(-1, 3)
         memo = self.remembered_lookup(pts, grid)
@@ -335,7 +342,7 @@ class KeyTable:
         """The kept :meth:`lookup` of ``points`` ``(N, 3)`` float32, if it is still valid, else None."""
         memo = self._lookup
         pts = np.asarray(points, np.float32).reshape(-1, 3)
-        if memo is not None and memo.grid == grid and np.array_equal(memo.points, pts, equal_nan=True):
+        if memo is not None and memo.grid == grid and same_bits(memo.points, pts):
             return memo
         return None
 

@@ -266,3 +266,33 @@ def test_rows_follow_the_window_rules_and_the_key_order():
             np.testing.assert_array_equal(ref.frames[rows], want[3])
             np.testing.assert_allclose(ref.intensity[rows], want[4], atol=0)
             assert acc.frames_in_window == [e[0] for e in model.entries]
+
+
+def test_row_moves_equal_a_naive_merge():
+    """RowMoves (one gather per array) against a list merge, on random and edge patterns: dead and new
+    rows at both ends, runs of dead rows, every row dead, no live row."""
+    from labelprop.builtin.accumulator import RowMoves
+
+    rng = np.random.default_rng(5)
+    cases = [(0, [], [0, 0, 0]), (4, [0, 1, 2, 3], [0, 4]), (5, [0, 4], [0, 0, 5, 5]), (6, [], []), (3, [2], [3])]
+    for _ in range(200):
+        m = int(rng.integers(0, 30))
+        dead = np.flatnonzero(rng.random(m) < rng.random())
+        cases.append((m, dead.tolist(), np.sort(rng.integers(0, m + 1, int(rng.integers(0, 12)))).tolist()))
+    for m, dead, merge_pos in cases:
+        dead, merge_pos = np.array(dead, np.int64), np.array(merge_pos, np.int64)
+        kept = np.setdiff1d(np.arange(m), dead)
+        old_rows = kept[rng.random(len(kept)) < 0.3]
+        mv = RowMoves.of(m, dead, merge_pos, old_rows)
+        live = np.arange(m) * 10  # row r holds 10 r
+        want = []
+        for r in range(m + 1):  # new voxels merged at r come before live row r
+            want += [-(j + 1) for j in np.flatnonzero(merge_pos == r)]
+            if r < m and r not in set(dead.tolist()):
+                want.append(-100 - r if r in set(old_rows.tolist()) else 10 * r)
+        out = np.full(mv.new_m + 3, 7, np.int64)
+        mv.apply(out, live, -(np.arange(len(merge_pos)) + 1), -100 - old_rows)
+        assert out[:mv.new_m].tolist() == want, (m, dead, merge_pos)
+        np.testing.assert_array_equal(mv.new_row_of(np.arange(m))[kept], [want.index(10 * r) if r not in old_rows
+                                                                          else want.index(-100 - r) for r in kept])
+        assert (mv.new_row_of(dead) == -1).all()

@@ -35,7 +35,7 @@ from typing import Deque, Optional
 import numpy as np
 
 from labelprop.errors import ConfigError, DataError
-from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, row_view, run_starts, voxel_coords
+from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, row_view, run_starts, same_bits, voxel_coords
 from labelprop.registry import register
 from labelprop.stages import Accumulator
 from labelprop.types import ReferenceCloud
@@ -344,31 +344,37 @@ class RowMoves:
         """``merge_pos`` ``(a,)`` int64 ascending: where each new voxel merges in (its key's
         ``searchsorted`` position among the live rows); ``old_rows`` ``(o,)`` int64 live rows taken
         over (not in ``dead``)."""
-        n_new = len(merge_pos)
-        new_m = m - len(dead) + n_new
+        n_new, n_dead = len(merge_pos), len(dead)
+        new_m = m - n_dead + n_new
         # a new voxel lands after the live rows before it that stay, and after the new voxels before it
         new_at = merge_pos - np.searchsorted(dead, merge_pos) + np.arange(n_new, dtype=np.int64)
         moves = RowMoves(m, dead, merge_pos, new_at, old_rows, np.zeros(0, np.int64), np.zeros(0, np.int64), new_m)
-        moves.old_at = moves.new_row_of(old_rows)
-        if len(dead) or n_new:
-            is_new = np.zeros(new_m, bool)
-            is_new[new_at] = True
-            src = np.zeros(new_m, np.int64)
-            if len(dead):
-                alive = np.ones(m, bool)
-                alive[dead] = False
-                src[~is_new] = np.flatnonzero(alive)
-            else:
-                src[~is_new] = np.arange(m, dtype=np.int64)
-            moves.src = src
-        else:
-            moves.src = np.arange(m, dtype=np.int64)
+        moves.old_at = moves._shifted(old_rows)
+        # src by one cumulative sum of steps: each new row advances by 1 (it takes the next live
+        # row's place: src there is unused), each kept row by 1 plus the dead rows just before it
+        step = np.ones(new_m, np.int64)
+        if n_new:
+            after = new_at + 1
+            step[after[after < new_m]] -= 1  # the row after a new one repeats the live row it skipped
+        if n_dead:
+            # the dead row d_k is skipped by the first kept row after it: that row lands at or before
+            # d_k - k + (new rows merged at or before d_k) (only new rows lie in between)
+            at = dead - np.arange(n_dead, dtype=np.int64) + np.searchsorted(merge_pos, dead, side="right")
+            first = run_starts(at)
+            inside = at[first] < new_m  # dead rows at the end are skipped by no row
+            step[at[first][inside]] += np.diff(np.r_[first, n_dead])[inside]
+        step[:1] -= 1  # src starts at row 0 (plus the dead rows before the first kept one)
+        moves.src = np.cumsum(step, out=step)
         return moves
+
+    def _shifted(self, rows: np.ndarray) -> np.ndarray:
+        """The new rows ``(n,)`` int64 of live ``rows`` ``(n,)`` int64 that stay."""
+        return rows - np.searchsorted(self.dead, rows) + np.searchsorted(self.merge_pos, rows, side="right")
 
     def new_row_of(self, rows: np.ndarray) -> np.ndarray:
         """The new row ``(n,)`` int64 of live ``rows`` ``(n,)`` int64, -1 for the dead ones."""
         rows = np.asarray(rows, np.int64)
-        out = rows - np.searchsorted(self.dead, rows) + np.searchsorted(self.merge_pos, rows, side="right")
+        out = self._shifted(rows)
         if len(self.dead):
             at = np.minimum(np.searchsorted(self.dead, rows), len(self.dead) - 1)
             out[self.dead[at] == rows] = -1
@@ -414,13 +420,6 @@ class InsertPlan:
         accumulator's current state, and still its latest plan."""
         return (version == self.version and plan == self.plan and frame == self.frame
                 and np.array_equal(pose, self.pose) and same_bits(points, self.points))
-
-
-def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether two float32 arrays hold the same bits (equal shapes; NaN equals the same NaN): an
-    integer comparison, several times faster than ``array_equal(..., equal_nan=True)``."""
-    a, b = np.ascontiguousarray(a, np.float32), np.ascontiguousarray(b, np.float32)
-    return a.shape == b.shape and bool(np.array_equal(a.view(np.uint32), b.view(np.uint32)))
 
 
 def layout_for(grid: float, cell: float) -> CellLayout:
