@@ -17,7 +17,7 @@ Each pass writes a second set of row arrays (the two sets alternate), never the
 arrays the reference cloud views, so the reference stays valid until the insert
 commits: :meth:`~VoxelWindowAccumulator.prepare_insert` does the label-free part
 (which rows go where; keys, points, frames, intensity) while the frame's other
-stages still read the reference (the pipeline runs it beside the clusterer), and
+stages still read the reference (the pipeline runs it beside the clusterer and the densifier), and
 ``insert(..., prepared=plan)`` then only writes the labels and confidences. No step
 re-sorts or re-hashes the whole cloud; memory is bounded by the window.
 The :class:`~labelprop.geometry.VoxelIndex` travels as ``ReferenceCloud.index``:
@@ -39,7 +39,6 @@ from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, row_view, run_s
 from labelprop.registry import register
 from labelprop.stages import Accumulator
 from labelprop.types import ReferenceCloud
-from labelprop.workers import InThread
 
 log = logging.getLogger(__name__)
 
@@ -161,7 +160,7 @@ class VoxelWindowAccumulator(Accumulator):
         eviction that follows: which voxels are kept and where every row goes, and the new keys,
         points, frames and intensities, written into the row set the reference does not view.
         Nothing the reference shows changes: it stays valid for this frame's other stages. The
-        pipeline runs this beside the clusterer; :meth:`insert` with ``prepared=`` the plan then
+        pipeline runs this beside the clusterer and the densifier; :meth:`insert` with ``prepared=`` the plan then
         only writes the labels and confidences. Only the latest plan can be used (a second call
         reuses the same arrays). None for an invalid pose (``insert`` raises the error)."""
         points = np.asarray(points, np.float32).reshape(-1, 3)
@@ -283,14 +282,13 @@ class VoxelWindowAccumulator(Accumulator):
         out = self._target(mv.new_m)
         new, old = ~plan.old, plan.old
         pts = row_view(np.ascontiguousarray(points))
-        job = InThread(lambda: mv.apply(row_view(out.xyz), row_view(live.xyz), pts[plan.rows[new]], pts[plan.rows[old]]))
+        mv.apply(row_view(out.xyz), row_view(live.xyz), pts[plan.rows[new]], pts[plan.rows[old]])
         mv.apply(out.keys, live.keys, keys[new], None)  # a voxel taken over keeps its key
         mv.apply(out.frames, live.frames, plan.frame, plan.frame)
         inten = None if intensity is None else np.asarray(intensity, np.float32).reshape(-1)
         v_new, v_old = (0.0, 0.0) if inten is None else (inten[plan.rows[new]], inten[plan.rows[old]])
         mv.apply(out.intensity, live.intensity, v_new, v_old)
         mv.apply(out.seq, live.seq, plan.seq, plan.seq)
-        job.result()
 
     def _row_values(self, labels: np.ndarray, confidences: np.ndarray, rows: np.ndarray):
         """Labels ``(k,)`` int64 (-1 for unknown) and confidences ``(k,)`` float32 in [0, 1] (0 where
