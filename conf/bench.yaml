@@ -13,7 +13,7 @@ options:
     memory_frames: 1000  # reference-cloud memory at frame 100 vs this frame
     seed: 0
     workers: 2           # propagator.workers: the issue's goal is for 2 CPU cores (1: one process)
-    overlap: true        # pipeline.overlap: the clusterer in a thread beside the insert's preparation
+    overlap: true        # pipeline.overlap: the clusterer and the densifier in a thread beside the insert's preparation
   kpconv:                # pyramid + forward (+ train step) on a batch of clusters
     num_clusters: 20
     points_per_cluster: 4000

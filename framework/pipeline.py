@@ -110,10 +110,11 @@ class Pipeline:
         mode: ``labelprop``, ``single_scan`` or ``pseudo_dense``.
         stages: stage kind -> instance; only the kinds the mode uses are required.
         context: label set, seed, device, given to each stage.
-        overlap: in ``labelprop`` mode, run the clusterer in a thread while this one prepares the
-            accumulator's insert (:meth:`Accumulator.prepare_insert`), when the accumulator has such
-            a step; results are the same either way. The frame's ``seconds`` then give the
-            accumulator the preparation and the clusterer the rest of the wait for it.
+        overlap: in ``labelprop`` mode, run the clusterer and then the densifier in a thread while
+            this one prepares the accumulator's insert (:meth:`Accumulator.prepare_insert`), when the
+            accumulator has such a step; results are the same either way. The frame's ``seconds``
+            then give the accumulator the preparation, and the clusterer and the densifier what is
+            left to wait of each (the stages still add up to the frame's time).
     """
 
     def __init__(self, mode: str, stages: Dict[str, object], context: RunContext, overlap: bool = True) -> None:
@@ -178,8 +179,8 @@ class Pipeline:
             reference = timed("accumulator", self.accumulator.reference)
             if ok and len(reference) and n:
                 propagation = timed("propagator", self.propagator.propagate, reference, points_world)
-            clusters, prepared = self._cluster(points_world, propagation.residual, scan, pose, ok, seconds)
-            batch = timed("densifier", self.densifier.densify, points_world, scan, clusters, reference)
+            clusters, batch, prepared = self._cluster_and_densify(points_world, propagation.residual, scan, pose,
+                                                                  ok, reference, seconds)
 
         if not self.segmenter.uses_ground_truth and batch.labels is not None:
             batch.labels = None  # a network never sees ground truth at inference
@@ -205,33 +206,46 @@ class Pipeline:
             propagation=propagation, clusters=clusters, batch=batch, scores=scores, fused=fused, seconds=seconds,
         )
 
-    def _cluster(self, points_world: np.ndarray, residual: np.ndarray, scan: Scan, pose: np.ndarray, ok: bool,
-                 seconds: Dict[str, float]):
-        """``(clusters, plan)``: the clusterer's output and the accumulator's :meth:`prepare_insert`
-        for this scan (None when there is nothing to prepare), the clusterer in a thread beside the
-        preparation. Both only read shared arrays, and both are mostly array passes that leave the
-        GIL (measured: K-means and the preparation, 20 + 18 ms in sequence, take 22-25 ms together;
-        docs/performance.md); torch keeps one thread meanwhile, as its parallel regions would wait
-        for a core the other thread holds."""
+    def _cluster_and_densify(self, points_world: np.ndarray, residual: np.ndarray, scan: Scan, pose: np.ndarray,
+                             ok: bool, reference: ReferenceCloud, seconds: Dict[str, float]):
+        """``(clusters, batch, plan)``: the clusterer's and the densifier's outputs, and the
+        accumulator's :meth:`Accumulator.prepare_insert` for this scan (None when there is nothing to
+        prepare). With ``overlap``, a thread runs the clusterer and then the densifier while this one
+        prepares the insert: all three only read the frame's arrays and the reference (the
+        preparation writes arrays the reference does not view), and all are mostly array passes that
+        leave the GIL (docs/performance.md). Torch keeps one thread meanwhile, as its parallel
+        regions would wait for a core the other thread holds. The seconds give the accumulator its
+        preparation, then the clusterer and the densifier what is left to wait of each."""
         tick = time.perf_counter
         acc = self.accumulator
-        if not (self.overlap and ok and len(scan) and type(acc).prepare_insert is not Accumulator.prepare_insert):
-            t0 = tick()
+
+        def chain(marks: list):
             clusters = self.clusterer.cluster(points_world, residual)
-            seconds["clusterer"] = seconds.get("clusterer", 0.0) + tick() - t0
-            return clusters, None
+            marks.append(tick())
+            batch = self.densifier.densify(points_world, scan, clusters, reference)
+            marks.append(tick())
+            return clusters, batch
+
+        if not (self.overlap and ok and len(scan) and type(acc).prepare_insert is not Accumulator.prepare_insert):
+            marks = [tick()]
+            clusters, batch = chain(marks)
+            seconds["clusterer"] = seconds.get("clusterer", 0.0) + marks[1] - marks[0]
+            seconds["densifier"] = seconds.get("densifier", 0.0) + marks[2] - marks[1]
+            return clusters, batch, None
         with one_torch_thread():
-            t0 = tick()
-            job = InThread(lambda: self.clusterer.cluster(points_world, residual), name="labelprop-clusterer")
+            marks = [tick()]
+            job = InThread(lambda: chain(marks), name="labelprop-clusterer")
             try:
                 prepared = acc.prepare_insert(points_world, scan.frame, pose, scan.intensity)
             finally:
                 t1 = tick()
-                clusters = job.result()
+                clusters, batch = job.result()
             t2 = tick()
+        t0, t_c, _ = marks
         seconds["accumulator"] = seconds.get("accumulator", 0.0) + t1 - t0
-        seconds["clusterer"] = seconds.get("clusterer", 0.0) + t2 - t1
-        return clusters, prepared
+        seconds["clusterer"] = seconds.get("clusterer", 0.0) + max(0.0, min(t_c, t2) - t1)
+        seconds["densifier"] = seconds.get("densifier", 0.0) + t2 - max(t1, t_c)
+        return clusters, batch, prepared
 
     def _pseudo_dense_batch(
         self, scan: Scan, points_world: np.ndarray, pose: np.ndarray, reference: ReferenceCloud

@@ -112,7 +112,7 @@ class Accumulator(Stage):
     ) -> Optional[object]:
         """Optional: the part of the next :meth:`insert` that needs no labels, computed without
         changing the reference cloud (the frame's densifier still reads it). The pipeline calls it
-        while the clusterer runs (in another thread) and hands the result to ``insert(...,
+        while the clusterer and the densifier run (in another thread) and hands the result to ``insert(...,
         prepared=plan)``. The default prepares nothing (None), and the pipeline then runs the
         clusterer alone."""
         return None

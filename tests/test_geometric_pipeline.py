@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -146,16 +148,24 @@ def test_kiss_icp_odometry_in_the_pipeline_labels_every_point(real_kitti):
 
 
 def test_clusterer_beside_the_insert_preparation_changes_no_result():
-    """``overlap`` (the default) runs the clusterer in a thread while the accumulator prepares its
-    insert: every frame's propagation, clusters and fused labels are those of the plain order, the
-    reference ends the same, and the frame's seconds still name both stages."""
+    """``overlap`` (the default) runs the clusterer and the densifier in a thread while the
+    accumulator prepares its insert: every frame's propagation, clusters, densified sets and fused
+    labels are those of the plain order, the reference ends the same, and the frame's seconds still
+    name the three stages and add up to no more than the frame took."""
     together, alone = pipeline(num_scans=3), pipeline(num_scans=3, overlap=False)
     for scan in street(frames=6, n=6000, seed=3):
-        a, b = together.process(scan), alone.process(scan)
+        t0 = time.perf_counter()
+        a = together.process(scan)
+        took = time.perf_counter() - t0
+        b = alone.process(scan)
         np.testing.assert_array_equal(a.propagation.labels, b.propagation.labels)
         np.testing.assert_array_equal(a.clusters.cluster_id, b.clusters.cluster_id)
+        for name in ("points", "lengths", "scan_index", "reference_index", "labels"):
+            np.testing.assert_array_equal(getattr(a.batch, name), getattr(b.batch, name))
         np.testing.assert_array_equal(a.fused.labels, b.fused.labels)
-        assert {"accumulator", "clusterer"} <= set(a.seconds) and {"accumulator", "clusterer"} <= set(b.seconds)
+        stages = {"accumulator", "clusterer", "densifier"}
+        assert stages <= set(a.seconds) and stages <= set(b.seconds)
+        assert sum(a.seconds.values()) <= took
     ra, rb = together.accumulator.reference(), alone.accumulator.reference()
     np.testing.assert_array_equal(ra.points, rb.points)
     np.testing.assert_array_equal(ra.labels, rb.labels)

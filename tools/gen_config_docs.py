@@ -44,7 +44,7 @@ with `KIND.FIELD=VALUE`.
 | key | default | meaning |
 |---|---|---|
 | `pipeline` | `labelprop` | `labelprop` (the method), `single_scan` or `pseudo_dense` (the paper's baselines) |
-| `pipeline.overlap` | `true` | `labelprop` mode: the clusterer in a thread beside the accumulator's insert preparation (same results; false for a clusterer that is not thread-safe) |
+| `pipeline.overlap` | `true` | `labelprop` mode: the clusterer and the densifier in a thread beside the accumulator's insert preparation (same results; false for a clusterer or densifier that is not thread-safe) |
 | `seed` | `0` | base seed of every stochastic stage |
 | `progress` | `true` | progress bar over frames (on a terminal) |
 | `output.labels` | `true` | write `sequences/NN/predictions/*.label` in the run dir |

@@ -1,2 +1,2 @@
 mode: labelprop
-overlap: true   # the clusterer in a thread beside the accumulator's insert preparation (same results)
+overlap: true   # the clusterer and the densifier in a thread beside the accumulator's insert preparation (same results)
