@@ -81,7 +81,8 @@ def test_ab_tool_pairs_two_checkouts_in_one_process(tmp_path):
     assert result["identical"] == {"propagated": True, "fused": True}
     assert result["frames_measured"] == 2 and result["points_per_scan"] > 100_000
     stages = result["stages"]
-    assert set(stages) == {"accumulator", "propagator", "clusterer", "densifier", "fuser", "total"}
+    assert set(stages) == {"accumulator", "propagator", "clusterer", "densifier", "fuser", "total", "frame wall"}
+    assert stages["frame wall"]["before_ms"] >= stages["total"]["before_ms"]  # the whole call holds the stages
     assert all(f["before_ms"] > 0 and f["after_ms"] > 0 for k, f in stages.items() if k != "fuser")
     assert json.loads((tmp_path / "ab.json").read_text())["stages"]["total"] == stages["total"]
     assert sys.modules["labelprop.pipeline"] is labelprop.pipeline  # the copies were swapped out again

@@ -27,6 +27,7 @@ import logging
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Dict, Iterator, List, Optional
 
@@ -139,19 +140,23 @@ def compare(before_dir: Path, after_dir: Path, args, links_dir: Path, data_dir: 
     if len(scans) <= args.warm:
         raise SystemExit(f"{len(scans)} frames and --warm {args.warm}: nothing would be measured; "
                          "raise --frames or lower --warm")
-    times: Dict[str, Dict[str, List[float]]] = {t: {k: [] for k in stages + ("total",)} for t in copies}
+    rows = stages + ("total", "frame wall")  # frame wall: the whole process() call, the pipeline's own work too
+    times: Dict[str, Dict[str, List[float]]] = {t: {k: [] for k in rows} for t in copies}
     identical = {"propagated": True, "fused": True}
     for i, scan in enumerate(scans):
         order = ("before", "after") if i % 2 == 0 else ("after", "before")
-        results = {}
+        results, walls = {}, {}
         for tag in order:
             with copies[tag].active():
+                t0 = time.perf_counter()
                 results[tag] = pipes[tag].process(scan)
+                walls[tag] = time.perf_counter() - t0
         if i >= args.warm:
             for tag, res in results.items():
                 for k in stages:
                     times[tag][k].append(res.seconds.get(k, 0.0) * 1000.0)
                 times[tag]["total"].append(sum(res.seconds.get(k, 0.0) for k in stages) * 1000.0)
+                times[tag]["frame wall"].append(walls[tag] * 1000.0)
         b, a = results["before"], results["after"]
         identical["propagated"] &= bool(np.array_equal(b.propagation.labels, a.propagation.labels)
                                         and np.array_equal(b.propagation.confidences, a.propagation.confidences))
@@ -162,7 +167,7 @@ def compare(before_dir: Path, after_dir: Path, args, links_dir: Path, data_dir: 
             with copies[tag].active():
                 close()
     figures = {}
-    for k in stages + ("total",):
+    for k in rows:
         before_ms, after_ms = np.array(times["before"][k]), np.array(times["after"][k])
         figures[k] = {"before_ms": float(np.median(before_ms)), "after_ms": float(np.median(after_ms)),
                       "paired_difference_ms": float(np.median(after_ms - before_ms))}
