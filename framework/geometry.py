@@ -882,14 +882,9 @@ class LabelBoxes:
         single = has & (cmin[cells] == cmax[cells])
         per_cell = np.zeros(u, np.int64)
         per_cell[cells[single]] = 1
-        # single-label cells: min / max over [start, end) of each, by one reduceat over interleaved
-        # (start, end) indices (the odd results, the gaps between cells, are dropped)
+        # single-label cells: min / max over [start, end) of each
         s_first, s_end = first[single], end[single]
-        idx = np.stack([s_first, s_end], axis=1).ravel()
-        if len(idx) and idx[-1] >= m:
-            idx = idx[:-1]  # the last segment of a reduceat runs to the end anyway
-        s_lo = np.minimum.reduceat(xyz_t, idx, axis=1)[:, ::2] if len(idx) else np.zeros((3, 0), np.float32)
-        s_hi = np.maximum.reduceat(xyz_t, idx, axis=1)[:, ::2] if len(idx) else np.zeros((3, 0), np.float32)
+        s_lo, s_hi = _segment_extents(xyz_t, s_first, s_end)
         # mixed cells (rare: ~2 % of the cells of a drive): labelled rows sorted by (cell, label)
         mixed = cells[has & ~single]
         m_first, m_count = directory.starts[mixed], directory.starts[mixed + 1] - directory.starts[mixed]
@@ -995,6 +990,26 @@ class LabelBoxes:
             lmin[has] = np.minimum.reduceat(lab, seg)
             lmax[has] = np.maximum.reduceat(lab, seg)
         return lmin, lmax
+
+
+def _segment_extents(xyz_t: np.ndarray, first: np.ndarray, end: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Per-axis min and max ``(3, s)`` float32 of the columns ``first[i] .. end[i] - 1`` of ``xyz_t``
+    ``(3, M)`` (``s`` non-empty, ascending, disjoint segments). Segments that cover most of their span
+    are reduced in place (one reduceat over interleaved (start, end) indices, the gaps' results
+    dropped); sparse ones (a split frame's part reads every other block of cells) are gathered first,
+    so that the gaps are not read."""
+    if not len(first):
+        return np.zeros((3, 0), np.float32), np.zeros((3, 0), np.float32)
+    m = xyz_t.shape[1]
+    count = end - first
+    if 2 * int(count.sum()) < int(end[-1] - first[0]):
+        seg = np.r_[0, np.cumsum(count)[:-1]]
+        cols = np.take(xyz_t, expand_ranges(first, count), axis=1, mode="clip")
+        return np.minimum.reduceat(cols, seg, axis=1), np.maximum.reduceat(cols, seg, axis=1)
+    idx = np.stack([first, end], axis=1).ravel()
+    if idx[-1] >= m:
+        idx = idx[:-1]  # the last segment of a reduceat runs to the end anyway
+    return np.minimum.reduceat(xyz_t, idx, axis=1)[:, ::2], np.maximum.reduceat(xyz_t, idx, axis=1)[:, ::2]
 
 
 def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float,

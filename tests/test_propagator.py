@@ -285,6 +285,14 @@ def test_label_boxes_bound_every_labelled_point_and_reach_proves_single_labels()
     n_ent = np.diff(part.entry_start)
     assert (n_ent[np.setdiff1d(np.arange(len(n_ent)), some)] == 0).all()
     np.testing.assert_array_equal(n_ent[some], np.diff(boxes.entry_start)[some])
+    # ... and the same boxes as the whole table's (a sparse subset is gathered before its reduction)
+    from labelprop.geometry import expand_ranges
+
+    e_part = expand_ranges(part.entry_start[some], n_ent[some])
+    e_full = expand_ranges(boxes.entry_start[some], n_ent[some])
+    np.testing.assert_array_equal(part.label[e_part], boxes.label[e_full])
+    np.testing.assert_array_equal(part.lo[:, e_part], boxes.lo[:, e_full])
+    np.testing.assert_array_equal(part.hi[:, e_part], boxes.hi[:, e_full])
 
     queries = rng.uniform(-1.6, 1.6, (1500, 3)).astype(np.float32)
     plan = cell_plan(table, grid, queries, radius)
