@@ -373,10 +373,12 @@ class KeyTable:
     @property
     def nbytes(self) -> int:
         """Bytes of the keys and slots, plus the kept lookup while there is one (it lives from a
-        frame's propagation to its insert, which changes the keys and drops it)."""
+        frame's propagation to its insert, which changes the keys and drops it). An ordered table's
+        keys are its owner's row array (:meth:`set_ordered`), which the owner counts."""
         memo = self._lookup
         held = 0 if memo is None else sum(a.nbytes for a in (memo.points, memo.rows, memo.keys, memo.pos, memo.hit))
-        return self.keys.nbytes + (0 if self._slots is None else self._slots.nbytes) + held
+        own = self.keys.nbytes + self._slots.nbytes if self._slots is not None else 0
+        return own + held
 
     def build(self, coords: np.ndarray, slots: np.ndarray) -> None:
         """Replace the table by ``(N, 3)`` grid coords (unique voxels) and their ``(N,)`` slots."""
