@@ -362,11 +362,6 @@ class KeyTable:
             self._directory = CellDirectory.of(self)
         return self._directory
 
-    def remember_directory(self, directory: "CellDirectory") -> None:
-        """Keep ``directory``, computed from this table's current keys elsewhere (a worker process),
-        as :meth:`directory` until the keys change."""
-        self._directory = directory
-
     def __len__(self) -> int:
         return len(self.keys)
 
@@ -389,11 +384,6 @@ class KeyTable:
         """``(pos (n,) int64, hit (n,) bool)``: each key's ``searchsorted`` position (where a new key
         would be inserted) and whether the table holds it there."""
         return locate_keys(self.keys, keys)
-
-    def find(self, keys: np.ndarray) -> np.ndarray:
-        """``(n,)`` int64 position of each key in the table, -1 when absent."""
-        pos, hit = self.locate(keys)
-        return np.where(hit, pos, -1)
 
     def insert(self, coords: np.ndarray, slots: np.ndarray) -> None:
         """Add entries for voxels not yet in the table (``(n, 3)`` coords, ``(n,)`` slots)."""
@@ -539,12 +529,8 @@ class CellDirectory:
 
     @staticmethod
     def of(table: "KeyTable") -> "CellDirectory":
-        return CellDirectory.of_keys(table.keys, table.layout)
-
-    @staticmethod
-    def of_keys(keys: np.ndarray, layout: "CellLayout") -> "CellDirectory":
-        """The directory of a table's sorted ``keys`` ``(M,)`` int64 in ``layout``."""
-        cid = keys >> sum(layout.sub_bits)
+        """The directory of a table's sorted keys."""
+        cid = table.keys >> sum(table.layout.sub_bits)
         first = run_starts(cid)
         return CellDirectory(cid[first], np.r_[first, len(cid)].astype(np.int64))
 

@@ -323,16 +323,15 @@ class VoxelWindowAccumulator(Accumulator):
 @dataclass
 class RowMoves:
     """Where the rows go in one insert: ``m`` live rows, of which the sorted ``dead`` ``(d,)`` int64
-    leave; ``new_at`` ``(a,)`` int64 (ascending) the rows of the voxels merged in, ``old_at``
-    ``(o,)`` int64 the new rows of the live rows ``old_rows`` a new point takes over; ``src``
-    ``(new_m,)`` int64 the live row each new row comes from (any row where ``new_at``), ``new_m``
-    the row count after."""
+    leave; ``merge_pos`` ``(a,)`` int64 where each new voxel merges in, ``new_at`` ``(a,)`` int64
+    (ascending) the rows it lands on; ``old_at`` ``(o,)`` int64 the new rows of the live rows a new
+    point takes over; ``src`` ``(new_m,)`` int64 the live row each new row comes from (any value
+    where ``new_at``, up to ``m``), ``new_m`` the row count after."""
 
     m: int
     dead: np.ndarray
     merge_pos: np.ndarray
     new_at: np.ndarray
-    old_rows: np.ndarray
     old_at: np.ndarray
     src: np.ndarray
     new_m: int
@@ -346,8 +345,6 @@ class RowMoves:
         new_m = m - n_dead + n_new
         # a new voxel lands after the live rows before it that stay, and after the new voxels before it
         new_at = merge_pos - np.searchsorted(dead, merge_pos) + np.arange(n_new, dtype=np.int64)
-        moves = RowMoves(m, dead, merge_pos, new_at, old_rows, np.zeros(0, np.int64), np.zeros(0, np.int64), new_m)
-        moves.old_at = moves._shifted(old_rows)
         # src by one cumulative sum of steps: each new row advances by 1 (it takes the next live
         # row's place: src there is unused), each kept row by 1 plus the dead rows just before it
         step = np.ones(new_m, np.int64)
@@ -362,17 +359,13 @@ class RowMoves:
             inside = at[first] < new_m  # dead rows at the end are skipped by no row
             step[at[first][inside]] += np.diff(np.r_[first, n_dead])[inside]
         step[:1] -= 1  # src starts at row 0 (plus the dead rows before the first kept one)
-        moves.src = np.cumsum(step, out=step)
-        return moves
-
-    def _shifted(self, rows: np.ndarray) -> np.ndarray:
-        """The new rows ``(n,)`` int64 of live ``rows`` ``(n,)`` int64 that stay."""
-        return rows - np.searchsorted(self.dead, rows) + np.searchsorted(self.merge_pos, rows, side="right")
+        src = np.cumsum(step, out=step)
+        return RowMoves(m, dead, merge_pos, new_at, _shifted(old_rows, dead, merge_pos), src, new_m)
 
     def new_row_of(self, rows: np.ndarray) -> np.ndarray:
         """The new row ``(n,)`` int64 of live ``rows`` ``(n,)`` int64, -1 for the dead ones."""
         rows = np.asarray(rows, np.int64)
-        out = self._shifted(rows)
+        out = _shifted(rows, self.dead, self.merge_pos)
         if len(self.dead):
             at = np.minimum(np.searchsorted(self.dead, rows), len(self.dead) - 1)
             out[self.dead[at] == rows] = -1
@@ -383,10 +376,18 @@ class RowMoves:
         or scalar) at ``new_at`` and ``old_values`` (or None: kept) at ``old_at``."""
         dst = out[:self.new_m]
         if self.m:
-            np.take(live[:self.m], self.src, out=dst, mode="clip")  # src is valid: no bounds test (2x faster)
+            # no bounds test (2x faster): src is a live row except where new rows land, which can read
+            # one past the live rows (clipped) and are overwritten next
+            np.take(live[:self.m], self.src, out=dst, mode="clip")
         dst[self.new_at] = new_values
         if old_values is not None:
             dst[self.old_at] = old_values
+
+
+def _shifted(rows: np.ndarray, dead: np.ndarray, merge_pos: np.ndarray) -> np.ndarray:
+    """The new rows ``(n,)`` int64 of live ``rows`` ``(n,)`` int64 that stay, after the sorted ``dead``
+    rows leave and new voxels merge in at ``merge_pos`` (see :class:`RowMoves`)."""
+    return rows - np.searchsorted(dead, rows) + np.searchsorted(merge_pos, rows, side="right")
 
 
 @dataclass

@@ -308,27 +308,25 @@ class RadiusVotePropagator(Propagator):
             for name, dtype in (("lk_rows", np.int64), ("lk_keys", np.int64), ("lk_pos", np.int64), ("lk_hit", bool)):
                 sh.array(name, (len(points),), dtype)  # the scan's lookup, which every part reads
             lookup = table.remembered_lookup(points, grid)
+            pending = contextlib.nullcontext()  # looked up before on this table (by this process)
             if lookup is None:
                 sh.put("table_keys", table.keys)
                 sh.put("points", points)
-                with self._pool.run(lookup_part, sh, 2, layout=table.layout.k, grid=grid) as pending:
-                    lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting
-                    voters = self._sorted_reference(table, reference, C, shared=sh)
-                    lap("reference")
-                    cells = self._share_cells(table, voters, sh)
-                    lap("label_ranges")
-                    (found,) = pending.wait()
-                v = sh.views()
-                lookup = table.remember_lookup(points, grid, *(v[k][:found].copy() for k in (
-                    "lk_rows", "lk_keys", "lk_pos", "lk_hit")))
-            else:  # looked up before on this table (by this process)
+                pending = self._pool.run(lookup_part, sh, 2, layout=table.layout.k, grid=grid)
+                lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting
+            with pending:
                 voters = self._sorted_reference(table, reference, C, shared=sh)
                 lap("reference")
                 cells = self._share_cells(table, voters, sh)
                 lap("label_ranges")
-                found = len(lookup.rows)
                 v = sh.views()
-                v["lk_rows"][:found], v["lk_keys"][:found], v["lk_pos"][:found] = lookup.rows, lookup.keys, lookup.pos
+                if lookup is None:
+                    (found,) = pending.wait()
+                    lookup = table.remember_lookup(points, grid, *(v[k][:found].copy() for k in (
+                        "lk_rows", "lk_keys", "lk_pos", "lk_hit")))
+                else:
+                    found = len(lookup.rows)
+                    v["lk_rows"][:found], v["lk_keys"][:found], v["lk_pos"][:found] = lookup.rows, lookup.keys, lookup.pos
             lap("lookup")
             if not len(lookup.rows):
                 return out
