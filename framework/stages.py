@@ -10,9 +10,9 @@ Per frame the pipeline calls, in order::
     odometry.register(scan)                      -> OdometryResult
     accumulator.reference()                      -> ReferenceCloud
     propagator.propagate(reference, xyz_world)   -> Propagation
-    clusterer.cluster(xyz_world, residual)       -> Clusters   (in a thread, beside
-    accumulator.prepare_insert(xyz_world, ...)   -> plan or None when the accumulator has one)
-    densifier.densify(xyz_world, scan, clusters, reference) -> PointSetBatch
+    clusterer.cluster(xyz_world, residual)       -> Clusters        (these two in a thread,
+    densifier.densify(xyz_world, scan, clusters, reference) -> PointSetBatch   beside:)
+    accumulator.prepare_insert(xyz_world, ...)   -> plan or None     (when the accumulator has one)
     segmenter.segment(batch)                     -> SegmentationScores
     fuser.fuse(len(scan), propagation, batch, scores) -> FusedLabels
     accumulator.insert(xyz_world, labels, confidences, frame, ..., [prepared=plan])
@@ -114,7 +114,7 @@ class Accumulator(Stage):
         changing the reference cloud (the frame's densifier still reads it). The pipeline calls it
         while the clusterer and the densifier run (in another thread) and hands the result to ``insert(...,
         prepared=plan)``. The default prepares nothing (None), and the pipeline then runs the
-        clusterer alone."""
+        clusterer and the densifier without a thread."""
         return None
 
     def memory_bytes(self) -> int:

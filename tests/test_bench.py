@@ -20,7 +20,7 @@ def test_bench_writes_every_suite(tmp_path):
         assert figures["suite_seconds"] > 0
     geo = bench["suites"]["geometric"]
     assert geo["source"] == "simulator:hdl64" and geo["frames_measured"] == 1  # 3 frames: the last (window of 2)
-    assert geo["pipeline_overlap"] is True  # the bench's default: the clusterer beside the insert's preparation
+    assert geo["pipeline_overlap"] is True  # the bench's default: the clusterer and densifier beside the insert's preparation
     # the summary a person reads: per-stage ms, the total against the 100 ms goal
     out = res.stdout + res.stderr
     assert f"{geo['geometric_total_ms_median']:.1f} ms   (goal 100 ms: " in out

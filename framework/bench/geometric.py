@@ -214,7 +214,7 @@ def run(
     from :func:`synthetic_street`. Stage times are medians over the frames after
     the window holds ``num_scans`` scans (all frames after the first when the run
     is shorter). ``workers``: the propagator's processes (``propagator.workers``); ``overlap``: the
-    clusterer beside the insert's preparation (``pipeline.overlap``)."""
+    clusterer and the densifier beside the insert's preparation (``pipeline.overlap``)."""
     ls = load_label_set("semantickitti")
     ctx = RunContext(label_set=ls, seed=seed)
     stages = dict(
