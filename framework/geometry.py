@@ -862,7 +862,7 @@ class LabelBoxes:
         and it is reduced straight from the table-ordered rows, without gathering them.
         """
         cmin, cmax = cell_range if cell_range is not None else directory.label_range(labels)
-        u, m = len(directory.cell_keys), xyz_t.shape[1]
+        u = len(directory.cell_keys)
         if cells is None:
             cells = np.arange(u)
         first, end = directory.starts[cells], directory.starts[cells + 1]

@@ -16,9 +16,10 @@ Updated incrementally per frame, in one pass per row array:
 Each pass writes a second set of row arrays (the two sets alternate), never the
 arrays the reference cloud views, so the reference stays valid until the insert
 commits: :meth:`~VoxelWindowAccumulator.prepare_insert` does the label-free part
-(which rows go where; keys, points, frames, intensity) while the frame's other
-stages still read the reference (the pipeline runs it beside the clusterer and the densifier), and
-``insert(..., prepared=plan)`` then only writes the labels and confidences. No step
+(which rows go where; keys, points, frames, intensity; the labels and confidences of
+the rows that stay) while the frame's other stages still read the reference (the
+pipeline runs it beside the clusterer and the densifier), and
+``insert(..., prepared=plan)`` then only writes the scan's labels and confidences. No step
 re-sorts or re-hashes the whole cloud; memory is bounded by the window.
 The :class:`~labelprop.geometry.VoxelIndex` travels as ``ReferenceCloud.index``:
 the propagator and the densifier read its 0.25 m table (built here); a stage
@@ -158,10 +159,11 @@ class VoxelWindowAccumulator(Accumulator):
     ) -> Optional["InsertPlan"]:
         """The label-free part of inserting ``points`` ``(N, 3)`` float32 (world frame) and of the
         eviction that follows: which voxels are kept and where every row goes, and the new keys,
-        points, frames and intensities, written into the row set the reference does not view.
-        Nothing the reference shows changes: it stays valid for this frame's other stages. The
-        pipeline runs this beside the clusterer and the densifier; :meth:`insert` with ``prepared=`` the plan then
-        only writes the labels and confidences. Only the latest plan can be used (a second call
+        points, frames and intensities, and the labels and confidences of the rows that stay,
+        written into the row set the reference does not view. Nothing the reference shows
+        changes: it stays valid for this frame's other stages. The pipeline runs this beside the
+        clusterer and the densifier; :meth:`insert` with ``prepared=`` the plan then only writes
+        the scan's labels and confidences. Only the latest plan can be used (a second call
         reuses the same arrays). None for an invalid pose (``insert`` raises the error)."""
         points = np.asarray(points, np.float32).reshape(-1, 3)
         pose = np.asarray(pose, np.float64)
@@ -250,21 +252,21 @@ class VoxelWindowAccumulator(Accumulator):
         else:
             lookup, rows, keys, pos, old = kept
             lookup_points = lookup.points
-        new = ~old
         if leaving is not None:
             dead_mask = live.seq[:m] == leaving.seq
             dead_mask[pos[old]] = False  # taken over by this scan
             dead = np.flatnonzero(dead_mask)
         else:
             dead = np.zeros(0, np.int64)
+        new = ~old
         moves = RowMoves.of(m, dead, pos[new], pos[old])
         plan = InsertPlan(
             version=self._version, plan=self._plans + 1, points=lookup_points, frame=frame, pose=pose.copy(),
             anchor=np.array(anchor, np.float64), seq=self._next_seq, replaced=replaced, evicted=evicted,
-            rows=rows, old=old, moves=moves,
+            new_rows=rows[new], old_rows=rows[old], moves=moves,
         )
         self._plans += 1
-        self._write_label_free(plan, points, keys, intensity)
+        self._write_label_free(plan, points, keys[new], intensity)
         return plan
 
     def _target(self, need: int) -> _Rows:
@@ -275,38 +277,47 @@ class VoxelWindowAccumulator(Accumulator):
             self._sets[idle] = _Rows(max(need, int(self._sets[idle].cap * 1.5) + 1024))
         return self._sets[idle]
 
-    def _write_label_free(self, plan: "InsertPlan", points: np.ndarray, keys: np.ndarray,
+    def _write_label_free(self, plan: "InsertPlan", points: np.ndarray, new_keys: np.ndarray,
                           intensity: Optional[np.ndarray]) -> None:
-        """Keys, points, frames, intensity and window entries of the rows after ``plan``, into the idle set."""
+        """Keys, points, frames, intensity and window entries of the rows after ``plan``, into the idle
+        set, and the rows that stay of the labels and confidences (the live ones do not change before
+        the commit, which then only writes the scan's)."""
         mv, live = plan.moves, self._rows
         out = self._target(mv.new_m)
-        new, old = ~plan.old, plan.old
+        new, old = plan.new_rows, plan.old_rows
         pts = row_view(np.ascontiguousarray(points))
-        mv.apply(row_view(out.xyz), row_view(live.xyz), pts[plan.rows[new]], pts[plan.rows[old]])
-        mv.apply(out.keys, live.keys, keys[new], None)  # a voxel taken over keeps its key
+        mv.apply(row_view(out.xyz), row_view(live.xyz), pts[new], pts[old])
+        mv.apply(out.keys, live.keys, new_keys, None)  # a voxel taken over keeps its key
         mv.apply(out.frames, live.frames, plan.frame, plan.frame)
         inten = None if intensity is None else np.asarray(intensity, np.float32).reshape(-1)
-        v_new, v_old = (0.0, 0.0) if inten is None else (inten[plan.rows[new]], inten[plan.rows[old]])
+        v_new, v_old = (0.0, 0.0) if inten is None else (inten[new], inten[old])
         mv.apply(out.intensity, live.intensity, v_new, v_old)
         mv.apply(out.seq, live.seq, plan.seq, plan.seq)
+        mv.move(out.labels, live.labels)
+        mv.move(out.conf, live.conf)
 
-    def _row_values(self, labels: np.ndarray, confidences: np.ndarray, rows: np.ndarray):
+    @staticmethod
+    def _row_values(labels: np.ndarray, confidences: np.ndarray, rows: np.ndarray):
         """Labels ``(k,)`` int64 (-1 for unknown) and confidences ``(k,)`` float32 in [0, 1] (0 where
         unknown) of the inserted ``rows``."""
         lab = labels[rows]
-        cf = np.nan_to_num(confidences[rows], nan=0.0, posinf=1.0, neginf=0.0).clip(0.0, 1.0)
-        cf[lab < 0] = 0.0
-        lab[lab < 0] = -1
+        cf = confidences[rows]
+        np.nan_to_num(cf, copy=False, nan=0.0, posinf=1.0, neginf=0.0)
+        np.clip(cf, 0.0, 1.0, out=cf)
+        unknown = lab < 0
+        cf[unknown] = 0.0
+        lab[unknown] = -1
         return lab, cf
 
     def _commit(self, plan: "InsertPlan", labels: np.ndarray, confidences: np.ndarray) -> None:
-        """Apply a plan: labels and confidences into the idle set, which becomes the live one."""
-        mv, live = plan.moves, self._rows
+        """Apply a plan: the scan's labels and confidences into the idle set (the rows that stay are
+        there since the plan), which becomes the live one."""
+        mv = plan.moves
         out = self._sets[1 - self._live]
-        lab, cf = self._row_values(labels, confidences, plan.rows)
-        new, old = ~plan.old, plan.old
-        mv.apply(out.labels, live.labels, lab[new], lab[old])
-        mv.apply(out.conf, live.conf, cf[new], cf[old])
+        lab_new, cf_new = self._row_values(labels, confidences, plan.new_rows)
+        lab_old, cf_old = self._row_values(labels, confidences, plan.old_rows)
+        mv.place(out.labels, lab_new, lab_old)
+        mv.place(out.conf, cf_new, cf_old)
         self._live = 1 - self._live
         self._m = mv.new_m
         self._primary.set_ordered(out.keys[:mv.new_m])
@@ -374,11 +385,21 @@ class RowMoves:
     def apply(self, out: np.ndarray, live: np.ndarray, new_values, old_values) -> None:
         """One row array after the move: ``out[:new_m]`` from ``live[:m]``, then ``new_values`` (array
         or scalar) at ``new_at`` and ``old_values`` (or None: kept) at ``old_at``."""
-        dst = out[:self.new_m]
+        self.move(out, live)
+        self.place(out, new_values, old_values)
+
+    def move(self, out: np.ndarray, live: np.ndarray) -> None:
+        """The rows that stay: ``out[:new_m]`` from ``live[:m]`` (the rows where new values land hold
+        any live value until :meth:`place`)."""
         if self.m:
             # no bounds test (2x faster): src is a live row except where new rows land, which can read
-            # one past the live rows (clipped) and are overwritten next
-            np.take(live[:self.m], self.src, out=dst, mode="clip")
+            # one past the live rows (clipped) and are overwritten by place()
+            np.take(live[:self.m], self.src, out=out[:self.new_m], mode="clip")
+
+    def place(self, out: np.ndarray, new_values, old_values) -> None:
+        """The scan's values after :meth:`move`: ``new_values`` (array or scalar) at ``new_at`` and
+        ``old_values`` (or None: kept) at ``old_at``."""
+        dst = out[:self.new_m]
         dst[self.new_at] = new_values
         if old_values is not None:
             dst[self.old_at] = old_values
@@ -398,8 +419,9 @@ class InsertPlan:
     in the idle row set), ``points`` (a copy, ``(N, 3)`` float32), ``frame`` and ``pose`` identify
     what it was made for. ``anchor`` ``(3,)`` float64 and ``seq`` are the new window entry's;
     ``replaced`` (min-motion rule) or ``evicted`` (full window) the entry that leaves, or None;
-    ``rows`` ``(k,)`` int64 the scan rows kept (one per voxel, in voxel-key order), ``old`` ``(k,)``
-    bool those whose voxel is already live; ``moves`` where every row goes."""
+    ``new_rows`` ``(a,)`` and ``old_rows`` ``(o,)`` int64 the scan rows kept (one per voxel, in
+    voxel-key order) whose voxel is new, and those whose voxel is already live; ``moves`` where every
+    row goes."""
 
     version: int
     plan: int
@@ -410,8 +432,8 @@ class InsertPlan:
     seq: int
     replaced: Optional[_Entry]
     evicted: Optional[_Entry]
-    rows: np.ndarray
-    old: np.ndarray
+    new_rows: np.ndarray
+    old_rows: np.ndarray
     moves: RowMoves
 
     def matches(self, version: int, plan: int, points: np.ndarray, frame: int, pose: np.ndarray) -> bool:
