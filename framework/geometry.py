@@ -739,9 +739,12 @@ class CellPlan:
 
     def subset(self, active: np.ndarray) -> "CellPlan":
         """The plan of the queries with ``active`` ``(N,)`` bool set (no new searches)."""
-        gid = np.repeat(np.arange(len(self.starts)), self.gcount)
-        keep = active[self.order]
-        order, gid = self.order[keep], gid[keep]
+        at = np.flatnonzero(active[self.order])  # positions in ``order`` of the queries kept
+        order = self.order[at]
+        if 8 * len(at) < len(self.order):  # a few queries: search their groups rather than label all
+            gid = np.searchsorted(self.starts, at, side="right") - 1
+        else:
+            gid = np.repeat(np.arange(len(self.starts)), self.gcount)[at]
         first = run_starts(gid)
         groups = gid[first]
         per_group = {name: getattr(self, name)[groups] for name in self._PER_GROUP if getattr(self, name) is not None}
@@ -1036,15 +1039,16 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float,
     off = np.array([(c // 3 - 1) * (1 << shift_x) + (c % 3 - 1) * (1 << shift_y) for c in range(9)], np.int64)
     lowest = base[None, :] + (off - 1)[:, None]  # (9, g) key of (.., cz - 1)
     keys = directory.cell_keys
-    u = len(keys)
     first = np.searchsorted(keys, lowest.ravel(), side="left")
     # the column's cells are the (at most 3) directory entries from `first` with keys <= (.., cz + 1):
-    # three gathers instead of a second search
+    # three gathers instead of a second search, in the keys padded with 3 keys above any cell's
     last_key = lowest.ravel() + 2
-    count = np.zeros(len(first), np.int64)
-    for j in range(3 if u else 0):
-        at = np.minimum(first + j, u - 1)
-        count += (first + j < u) & (np.take(keys, at, mode="clip") <= last_key)
+    padded = np.concatenate([keys, np.full(3, np.iinfo(np.int64).max, np.int64)])
+    count = (np.take(padded, first, mode="clip") <= last_key).astype(np.int64)
+    at = first + 1
+    for _ in range(2):
+        count += np.take(padded, at, mode="clip") <= last_key
+        at += 1
     col_cell = np.ascontiguousarray(first.reshape(9, g).T)  # (g, 9) rows: later steps gather whole groups
     col_ncell = np.ascontiguousarray(count.reshape(9, g).T)
     col_lo = directory.starts[col_cell]
