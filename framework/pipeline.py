@@ -112,9 +112,12 @@ class Pipeline:
         context: label set, seed, device, given to each stage.
         overlap: in ``labelprop`` mode, run the clusterer and then the densifier in a thread while
             this one prepares the accumulator's insert (:meth:`Accumulator.prepare_insert`), when the
-            accumulator has such a step; results are the same either way. The frame's ``seconds``
-            then give the accumulator the preparation, and the clusterer and the densifier what is
-            left to wait of each (the stages still add up to the frame's time).
+            accumulator has such a step; and in every mode, the fuser's score-free part
+            (:meth:`Fuser.prepare`, when the fuser has one) in a thread while the segmenter runs.
+            Results are the same either way. The frame's ``seconds`` then give the accumulator the
+            preparation, the clusterer and the densifier what is left to wait of each, and the
+            fuser what is left to wait of its part after the segmenter (the stages still add up to
+            the frame's time).
     """
 
     def __init__(self, mode: str, stages: Dict[str, object], context: RunContext, overlap: bool = True) -> None:
@@ -184,10 +187,11 @@ class Pipeline:
 
         if not self.segmenter.uses_ground_truth and batch.labels is not None:
             batch.labels = None  # a network never sees ground truth at inference
-        scores = timed("segmenter", self.segmenter.segment, batch) if len(batch) else SegmentationScores(
-            np.zeros((0, self.context.label_set.num_classes), np.float32)
-        )
-        fused = timed("fuser", self.fuser.fuse, n, propagation, batch, scores)
+        scores, fusion_plan = self._segment(n, propagation, batch, seconds)
+        if fusion_plan is None:
+            fused = timed("fuser", self.fuser.fuse, n, propagation, batch, scores)
+        else:
+            fused = timed("fuser", lambda: self.fuser.fuse(n, propagation, batch, scores, prepared=fusion_plan))
 
         if self.accumulator is not None and ok:
             if self.segmenter.uses_ground_truth and scan.labels is not None:
@@ -205,6 +209,27 @@ class Pipeline:
             scan=scan, pose=pose, odometry_ok=ok, odometry_message=message, points_world=points_world,
             propagation=propagation, clusters=clusters, batch=batch, scores=scores, fused=fused, seconds=seconds,
         )
+
+    def _segment(self, n: int, propagation: Propagation, batch: PointSetBatch, seconds: Dict[str, float]):
+        """``(scores, fusion_plan)``: the segmenter's scores of ``batch`` and, with ``overlap``, the
+        fuser's score-free part (:meth:`Fuser.prepare`, None when it has none), computed in a thread
+        while the segmenter runs (both only read the batch). The fuser is charged what is left to
+        wait of it after the segmenter."""
+        tick = time.perf_counter
+        if not len(batch):
+            return SegmentationScores(np.zeros((0, self.context.label_set.num_classes), np.float32)), None
+        job = None
+        if self.overlap and type(self.fuser).prepare is not Fuser.prepare:
+            job = InThread(lambda: self.fuser.prepare(n, propagation, batch), name="labelprop-fuser")
+        t0 = tick()
+        try:
+            scores = self.segmenter.segment(batch)
+        finally:
+            t1 = tick()
+            plan = job.result() if job is not None else None
+        seconds["segmenter"] = seconds.get("segmenter", 0.0) + t1 - t0
+        seconds["fuser"] = seconds.get("fuser", 0.0) + tick() - t1
+        return scores, plan
 
     def _cluster_and_densify(self, points_world: np.ndarray, residual: np.ndarray, scan: Scan, pose: np.ndarray,
                              ok: bool, reference: ReferenceCloud, seconds: Dict[str, float]):

@@ -180,7 +180,15 @@ class Fuser(Stage):
     def fuse(
         self, num_points: int, propagation: Propagation, batch: PointSetBatch, scores: SegmentationScores
     ) -> FusedLabels:
-        ...
+        """The fused labels of the ``num_points`` current points. A fuser whose :meth:`prepare`
+        returns a plan also takes it as the keyword ``prepared`` (the pipeline passes it only then)."""
+
+    def prepare(self, num_points: int, propagation: Propagation, batch: PointSetBatch) -> Optional[object]:
+        """Optional: the part of the next :meth:`fuse` that needs no scores (which current points
+        the sets cover, in which rows), computed while the segmenter runs (in another thread: it
+        must only read ``propagation`` and ``batch``) and handed to ``fuse(..., prepared=plan)``. The
+        default prepares nothing (None)."""
+        return None
 
 
 BASES = {cls.kind: cls for cls in (Odometry, Accumulator, Propagator, Clusterer, Densifier, Segmenter, Fuser)}

@@ -104,3 +104,34 @@ def test_per_class_maximum_over_many_covering_sets():
     assert covered.tolist() == list(range(60))
     expected = np.stack([scores[index == p].max(axis=0) for p in range(60)])
     np.testing.assert_array_equal(fused, expected)
+
+
+@pytest.mark.parametrize("rule", ["override", "confidence"])
+def test_prepared_fusion_equals_the_plain_one_and_is_never_misused(rule):
+    """The pipeline prepares the score-free part while the segmenter runs: the result is the plain
+    fuse's; a plan made for another batch, or already used once, is computed again."""
+    fuser = NetworkOverrideFuser(rule=rule)
+    want = fuser.fuse(5, PROP, BATCH, SCORES)
+
+    def same(out):
+        return (out.labels.tolist() == want.labels.tolist() and out.source.tolist() == want.source.tolist()
+                and np.allclose(out.confidences, want.confidences))
+
+    plan = fuser.prepare(5, PROP, BATCH)
+    first = fuser.fuse(5, PROP, BATCH, SCORES, prepared=plan)
+    assert same(first)
+    # used once: a second call (other scores: no prediction anywhere) starts again from the propagation
+    silent = SegmentationScores(np.zeros_like(SCORES.scores))
+    again = fuser.fuse(5, PROP, BATCH, silent, prepared=plan)
+    assert again.labels.tolist() == [2, 3, -1, -1, -1] and same(first)  # and the first result is intact
+    stale = fuser.prepare(5, PROP, batch_of([4, -1, 0], [3]))
+    assert same(fuser.fuse(5, PROP, BATCH, SCORES, prepared=stale))  # made for another batch
+    assert PROP.labels.tolist() == [2, 3, -1, -1, -1]  # the propagation is never written
+    empty = batch_of([], [])
+    out = fuser.fuse(5, PROP, empty, SegmentationScores(np.zeros((0, 4), np.float32)),
+                     prepared=fuser.prepare(5, PROP, empty))
+    assert out.labels.tolist() == [2, 3, -1, -1, -1] and out.source.tolist() == [1, 1, 0, 0, 0]
+    only_reference = batch_of([-1, -1], [2])
+    out = fuser.fuse(5, PROP, only_reference, onehot([(1, 0.9), (2, 0.9)]),
+                     prepared=fuser.prepare(5, PROP, only_reference))
+    assert out.labels.tolist() == [2, 3, -1, -1, -1]

@@ -162,8 +162,9 @@ def test_clusterer_beside_the_insert_preparation_changes_no_result():
         np.testing.assert_array_equal(a.clusters.cluster_id, b.clusters.cluster_id)
         for name in ("points", "lengths", "scan_index", "reference_index", "labels"):
             np.testing.assert_array_equal(getattr(a.batch, name), getattr(b.batch, name))
-        np.testing.assert_array_equal(a.fused.labels, b.fused.labels)
-        stages = {"accumulator", "clusterer", "densifier"}
+        for name in ("labels", "confidences", "source"):  # the fuser's part prepared beside the segmenter
+            np.testing.assert_array_equal(getattr(a.fused, name), getattr(b.fused, name))
+        stages = {"accumulator", "clusterer", "densifier", "segmenter", "fuser"}
         assert stages <= set(a.seconds) and stages <= set(b.seconds)
         assert sum(a.seconds.values()) <= took
     ra, rb = together.accumulator.reference(), alone.accumulator.reference()
@@ -179,4 +180,17 @@ class BrokenClusterer(KMeansClusterer):
 def test_an_error_in_the_clusterer_thread_reaches_the_caller():
     pl = pipeline(clusterer=BrokenClusterer())
     with pytest.raises(ValueError, match="on purpose"):
+        pl.process(street(frames=1)[0])
+
+
+class BrokenFuser(NetworkOverrideFuser):
+    def prepare(self, num_points, propagation, batch):
+        raise ValueError("fuser broke on purpose")
+
+
+def test_an_error_in_the_fuser_thread_reaches_the_caller():
+    pl = pipeline()
+    pl.fuser = BrokenFuser()
+    pl.fuser.bind(pl.context)
+    with pytest.raises(ValueError, match="on purpose"):  # the first frame: every point residual, in sets
         pl.process(street(frames=1)[0])
