@@ -9,7 +9,7 @@ options:
     sensor: hdl64        # simulator sensor when sequence_root is null; null: the built-in synthetic street
     frames: 40
     num_scans: 20        # N_s
-    baseline_frames: 3   # frames timed with the cKDTree / kmeans2 baselines
+    baseline_frames: 3   # last frames whose scans the cKDTree / kmeans2 baselines time, after all frames
     memory_frames: 1000  # reference-cloud memory at frame 100 vs this frame
     seed: 0
     workers: 2           # propagator.workers: the issue's goal is for 2 CPU cores (1: one process)

@@ -5,8 +5,9 @@ pipeline with dataset poses and the ground-truth oracle (odometry and the
 network excluded from the figures) over a SemanticKITTI sequence, or over a
 synthetic ~120k-point street sequence generated here when no root is given.
 It reports per-stage milliseconds per frame (median over the frames after the
-window is full), peak memory, and, measured in the same run on the same
-frames, two straightforward baselines as ratios:
+window is full), peak memory, and two straightforward baselines as ratios,
+timed in the same run on the last ``baseline_frames`` frames' scans after all
+frames (their seconds-long runs would disturb the frames that follow them):
 
 * scipy ``cKDTree`` built on the reference + ``query_ball_point`` with the same
   propagation formula (vectorised vote) versus ``radius_vote``;
@@ -248,6 +249,7 @@ def run(
 
     frame_wall: List[float] = []
     frame_cpu: List[float] = []
+    baseline_inputs: List[tuple] = []
     calibration = {"start": calibration_ms(seed=seed)}
     for i, scan in enumerate(tqdm(scans, total=frames, desc="geometric bench", unit="frame", disable=None)):
         ref = pipe.accumulator.reference()
@@ -273,31 +275,32 @@ def run(
         ref_sizes.append(len(ref))
         batch_sizes.append(len(res.batch))
         residual.append(len(res.propagation.residual))
-        if len(base_prop) < baseline_frames and len(ref):
-            # propagate again on the same reference (the accumulator has not evicted: views stay valid
-            # only until insert, so rebuild the pre-insert reference by re-running is not possible;
-            # instead time both on the post-insert reference, identical work for both)
-            ref_now = pipe.accumulator.reference()
-            t0 = time.perf_counter()
-            ours = pipe.propagator.propagate(ref_now, res.points_world)
-            ours_prop.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            theirs = kdtree_propagation(pipe.propagator, ref_now, res.points_world)
-            base_prop.append(time.perf_counter() - t0)
-            agree.append(float((ours.labels == theirs).mean()))
-            rpts = res.points_world[res.propagation.residual].astype(np.float64)
-            if len(rpts) >= 20:
-                from scipy.cluster.vq import kmeans2
-
-                km = KMeansClusterer()
-                km.bind(ctx)
-                t0 = time.perf_counter()
-                km.cluster(res.points_world, res.propagation.residual)
-                ours_km.append(time.perf_counter() - t0)
-                t0 = time.perf_counter()
-                kmeans2(rpts, 20, iter=km.max_iterations, minit="++", seed=seed)
-                base_km.append(time.perf_counter() - t0)
+        if len(ref):  # the last frames' inputs for the baselines, timed after the frames
+            baseline_inputs = (baseline_inputs + [(res.points_world, res.propagation.residual)])[-baseline_frames:]
     calibration["end"] = calibration_ms(seed=seed)
+    # the baselines after the measured frames, so that their seconds-long runs disturb none of them:
+    # both propagations on the final reference (identical work for both), K-means on each frame's residual
+    ref_now = pipe.accumulator.reference()
+    for points_world, res_rows in baseline_inputs if len(ref_now) else []:
+        t0 = time.perf_counter()
+        ours = pipe.propagator.propagate(ref_now, points_world)
+        ours_prop.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        theirs = kdtree_propagation(pipe.propagator, ref_now, points_world)
+        base_prop.append(time.perf_counter() - t0)
+        agree.append(float((ours.labels == theirs).mean()))
+        rpts = points_world[res_rows].astype(np.float64)
+        if len(rpts) >= 20:
+            from scipy.cluster.vq import kmeans2
+
+            km = KMeansClusterer()
+            km.bind(ctx)
+            t0 = time.perf_counter()
+            km.cluster(points_world, res_rows)
+            ours_km.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            kmeans2(rpts, 20, iter=km.max_iterations, minit="++", seed=seed)
+            base_km.append(time.perf_counter() - t0)
     peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
     # memory over a long sequence, accumulator only
