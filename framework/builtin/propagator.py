@@ -43,7 +43,7 @@ import numpy as np
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
     CellBlock, CellDirectory, CellLabelRanges, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan,
-    lookup_arrays, radius_blocks, row_view, take_rows, voxel_coords,
+    lookup_arrays, radius_blocks, take_rows, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Propagator, RunContext
@@ -309,6 +309,7 @@ class RadiusVotePropagator(Propagator):
                 sh.array(name, (len(points),), dtype)  # the scan's lookup, which every part reads
             lookup = table.remembered_lookup(points, grid)
             pending = contextlib.nullcontext()  # looked up before on this table (by this process)
+            points_shared = lookup is None  # the worker's lookup reads them, then every part its queries
             if lookup is None:
                 sh.put("table_keys", table.keys)
                 sh.put("points", points)
@@ -330,14 +331,15 @@ class RadiusVotePropagator(Propagator):
             lap("lookup")
             if not len(lookup.rows):
                 return out
-            np.take(row_view(points), lookup.rows, out=row_view(sh.array("queries", (len(lookup.rows), 3), np.float32)), mode="clip")
+            if not points_shared:  # each part gathers its own queries from the scan
+                sh.put("points", points)
             sh.array("out_labels", (len(points),), np.int64).fill(-1)
             sh.array("out_conf", (len(points),), np.float32).fill(0.0)
             lap("share")
             params = {k: getattr(self, k) for k in ("d_p", "search_voxel", "min_weight", "kernel", "confidence",
                                                      "hash_cell", "max_pairs")}
             task = dict(params=params, layout=table.layout.k, grid=grid, table_size=len(table),
-                        label_set=self.context.label_set, cells=cells)
+                        label_set=self.context.label_set, cells=cells, found=len(lookup.rows))
             with self._pool.run(solve_part, sh, parts, **task) as pending:
                 solve_part(sh.views(), {"owner": self}, 0, parts, lap=lap, **task)
                 t0 = time.perf_counter()
@@ -464,10 +466,11 @@ def part_rows(keys: np.ndarray, sub_bits: int, part: int, parts: int) -> np.ndar
 
 
 def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, params: Dict, layout, grid: float,
-               table_size: int, label_set, cells: int, lap: Optional["_Laps"] = None) -> int:
+               table_size: int, label_set, cells: int, found: int, lap: Optional["_Laps"] = None) -> int:
     """One part of a split frame (see :meth:`RadiusVotePropagator._propagate_parts`): in a worker, or in
     the owner for part 0 (``state["owner"]``: the owner's propagator). ``cells``: the used length of
-    the shared cell directory. Returns the part's query count."""
+    the shared cell directory; ``found``: of the lookup arrays (the scan's finite points). Returns
+    the part's query count."""
     prop = state.get("owner")
     if prop is None:  # a worker: its propagator is built once per configuration and label set
         key = (tuple(sorted(params.items())), label_set.name, tuple(label_set.classes), tuple(label_set.dynamic))
@@ -479,13 +482,13 @@ def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int
     directory = CellDirectory(arrays["cell_keys"][:cells], arrays["starts"][:cells + 1])
     table = _TableView(CellLayout(tuple(layout)), directory, table_size)
     voters = _Voters(arrays["xyz_t"], arrays["r2"], arrays["r2_in"], arrays["voter_labels"], arrays["conf"])
-    n = len(arrays["queries"])  # the scan's finite points: the used length of the lookup arrays
-    keys = arrays["lk_keys"][:n]
+    keys = arrays["lk_keys"][:found]
     sel = part_rows(keys, sum(table.layout.sub_bits), part, parts)
     out = Propagation(labels=arrays["out_labels"], confidences=arrays["out_conf"])
     ranges = CellLabelRanges(arrays["win_min"], arrays["win_max"]) if prop.confidence == "sum" else None
-    solve_queries(prop, table, grid, take_rows(arrays["queries"], sel), keys[sel], arrays["lk_pos"][:n][sel],
-                  arrays["lk_rows"][:n][sel], voters, out, lap if lap is not None else _Laps({}), ranges=ranges)
+    rows = arrays["lk_rows"][:found][sel]
+    solve_queries(prop, table, grid, take_rows(arrays["points"], rows), keys[sel], arrays["lk_pos"][:found][sel],
+                  rows, voters, out, lap if lap is not None else _Laps({}), ranges=ranges)
     return len(sel)
 
 
