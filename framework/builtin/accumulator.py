@@ -212,8 +212,13 @@ class VoxelWindowAccumulator(Accumulator):
         rows, ``keys`` ``(k,)`` sorted primary-table keys, ``pos``/``hit`` their table positions
         (:class:`~labelprop.geometry.PointLookup`; computed by the propagator for this frame when
         the table has not changed since). None when no point is kept."""
-        d = points - pose[:3, 3].astype(np.float32)  # float32: the 75 m test needs no more
-        r2 = np.einsum("ij,ij->i", d, d)
+        # squared distance to the sensor, one coordinate column at a time (a (N, 3) - (3,) broadcast and
+        # einsum run 3-element inner loops: 2.3 ms against 0.5 for a scan); float32: the 75 m test needs no more
+        r2 = None
+        for ax, origin in enumerate(pose[:3, 3].astype(np.float32)):
+            d = points[:, ax] - origin
+            d *= d
+            r2 = d if r2 is None else r2 + d
         keep = r2 <= np.float32(self.max_range**2)  # False for NaN / inf coordinates too
         unsure = np.flatnonzero(~np.isfinite(r2))
         if len(unsure):  # only those rows can hold non-finite coordinates
