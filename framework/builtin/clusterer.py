@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from labelprop.errors import ConfigError
+from labelprop.geometry import take_rows
 from labelprop.registry import register
 from labelprop.stages import Clusterer
 from labelprop.types import Clusters
@@ -32,9 +33,11 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
     """
     r = len(x)
     x = np.asarray(x, np.float64)
-    x = x - x.mean(axis=0)
     k = int(min(k, r))
-    cols = [np.ascontiguousarray(x[:, d]) for d in range(x.shape[1])]
+    # centred coordinates one column at a time (an (R, D) - (D,) broadcast runs D-element inner loops)
+    mean = x.mean(axis=0)
+    cols = [x[:, d] - mean[d] for d in range(x.shape[1])]
+    x = None  # the centred (R, D) array, built only to re-seed an empty cluster
     xn = sum(c * c for c in cols)
 
     def sq_dist(c: np.ndarray, out: np.ndarray) -> np.ndarray:  # |x - c|^2, one column at a time (no BLAS)
@@ -47,17 +50,19 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
         return out
 
     # k-means++ seeding
-    centres = np.empty((k, x.shape[1]), np.float64)
-    centres[0] = x[rng.integers(r)]
+    dims = len(cols)
+    centres = np.empty((k, dims), np.float64)
+    first = rng.integers(r)
+    centres[0] = [c[first] for c in cols]
     d2 = sq_dist(centres[0], np.empty(r))
     buf = np.empty(r)
     for c in range(1, k):
         total = d2.sum()
         idx = rng.integers(r) if total <= 0 else int(np.searchsorted(np.cumsum(d2), rng.random() * total))
-        centres[c] = x[min(idx, r - 1)]
+        centres[c] = [col[min(idx, r - 1)] for col in cols]
         np.minimum(d2, sq_dist(centres[c], buf), out=d2)
 
-    xt = torch.from_numpy(np.concatenate([x.T, np.ones((1, r))]).astype(np.float32))  # (D + 1, R)
+    xt = torch.from_numpy(np.stack(cols + [np.ones(r)]).astype(np.float32))  # (D + 1, R)
     x_sq = torch.from_numpy(xn.astype(np.float32))
     bits = max(1, (k - 1).bit_length())
     # the argmin as a min over packed keys: non-negative float32 squared distances order like their
@@ -94,6 +99,8 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
             cf[nonempty, dim] = sums[nonempty] / counts[nonempty]
         empty = np.flatnonzero(~nonempty)
         if len(empty):  # re-seed empty clusters with the worst-fitted points
+            if x is None:
+                x = np.column_stack(cols)
             err = ((x - cf[assign]) ** 2).sum(axis=1)
             far = np.argsort(-err, kind="stable")[: len(empty)]
             cf[empty[: len(far)]] = x[far]
@@ -129,14 +136,17 @@ class KMeansClusterer(Clusterer):
     def cluster(self, points: np.ndarray, residual: np.ndarray) -> Clusters:
         """``points`` ``(N, 3)`` world frame, ``residual`` ``(R,)`` int64 -> :class:`Clusters`."""
         residual = np.asarray(residual, np.int64).reshape(-1)
-        if len(residual):
-            residual = residual[np.isfinite(points[residual]).all(axis=1)]
+        rows = take_rows(np.asarray(points), residual)  # the residual points, whole rows at a time
+        finite = np.isfinite(rows)
+        if not finite.all():
+            keep = finite.all(axis=1)
+            residual, rows = residual[keep], rows[keep]
         base = 0 if self.context is None else int(self.context.seed)
         rng = np.random.default_rng([base, self.seed, self._calls])
         self._calls += 1
         if not len(residual):
             return Clusters.none()
-        x = np.asarray(points)[residual][:, FEATURES[self.features]].astype(np.float64)  # residual rows only
+        x = rows[:, FEATURES[self.features]].astype(np.float64)
         assign = kmeans(x, self.num_clusters, rng, self.max_iterations)
         # compact ids 0..u-1 in the order of the centres (a bincount, not a sort of the assignments)
         used = np.bincount(assign, minlength=self.num_clusters) > 0
