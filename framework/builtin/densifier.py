@@ -60,17 +60,23 @@ def selected_voxels(cells: np.ndarray, sub: np.ndarray, cluster: np.ndarray) -> 
         return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
     # one int64 key per (cluster, voxel, sub-voxel), so that one 1-D sort finds the distinct ones
     # (np.unique(axis=0) sorts rows, ~5x slower); C-order keys sort like the rows (cluster, x, y, z) would
-    lo = cells.min(axis=0) - 1  # room for the -1 / +1 neighbours
-    dims = (int(cluster.max()) + 1,) + tuple(int(v) for v in cells.max(axis=0) - lo + 2)
-    c = (cells - lo).T
-    occ = unique_sorted(np.ravel_multi_index((cluster, c[0], c[1], c[2], sub @ np.array([9, 3, 1])), dims + (27,)))
+    # one axis at a time throughout: (R, 3) broadcasts and reductions run 3-element inner loops
+    axes = [cells[:, ax] for ax in range(3)]
+    lo = [int(a.min()) - 1 for a in axes]  # room for the -1 / +1 neighbours
+    dims = (int(cluster.max()) + 1,) + tuple(int(a.max()) - v + 2 for a, v in zip(axes, lo))
+    c = [a - v for a, v in zip(axes, lo)]
+    sub_code = sub[:, 0] * 9 + sub[:, 1] * 3 + sub[:, 2]
+    occ = unique_sorted(np.ravel_multi_index((cluster, c[0], c[1], c[2], sub_code), dims + (27,)))
     cid, vx, vy, vz, sv = np.unravel_index(occ, dims + (27,))
-    s = np.column_stack([sv // 9, (sv // 3) % 3, sv % 3])
-    offsets = _BITS[None, :, :] * (s[:, None, :] - 1)  # (U, 8, 3)
-    nb = (np.column_stack([vx, vy, vz])[:, None, :] + offsets).reshape(-1, 3)
-    sel = unique_sorted(np.ravel_multi_index((np.repeat(cid, 8), nb[:, 0], nb[:, 1], nb[:, 2]), dims))
+    # the 8 neighbour offsets of each occupied sub-voxel: per axis 0 or (position - 1), (U, 8) each
+    nb = [v[:, None] + _BITS[None, :, ax] * (s[:, None] - 1)
+          for ax, (v, s) in enumerate(((vx, sv // 9), (vy, (sv // 3) % 3), (vz, sv % 3)))]
+    sel = unique_sorted(np.ravel_multi_index((np.repeat(cid, 8), nb[0].ravel(), nb[1].ravel(), nb[2].ravel()), dims))
     sid, sx, sy, sz = np.unravel_index(sel, dims)
-    return sid.astype(np.int64), np.column_stack([sx, sy, sz]).astype(np.int64) + lo
+    out = np.empty((len(sel), 3), np.int64)
+    for ax, (v, base) in enumerate(zip((sx, sy, sz), lo)):
+        np.add(v, base, out=out[:, ax])
+    return sid.astype(np.int64), out
 
 
 @register("densifier", "subvoxel")
