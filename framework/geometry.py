@@ -220,14 +220,14 @@ class CellLayout:
     def pack(self, cells: np.ndarray, sub: np.ndarray) -> np.ndarray:
         """Pack ``(N, 3)`` cell coords and ``(N, 3)`` in-cell positions into ``(N,)`` int64 keys."""
         cb, sb = self.cell_bits, self.sub_bits
-        c = cells.astype(np.int64) + np.array([1 << (b - 1) for b in cb], dtype=np.int64)
-        key = c[:, 0]
-        key = (key << cb[1]) | c[:, 1]
-        key = (key << cb[2]) | c[:, 2]
-        s = sub.astype(np.int64)
-        key = (key << sb[0]) | s[:, 0]
-        key = (key << sb[1]) | s[:, 1]
-        key = (key << sb[2]) | s[:, 2]
+        # one column at a time: an (N, 3) + (3,) broadcast runs 3-element inner loops
+        key = cells[:, 0].astype(np.int64) + (1 << (cb[0] - 1))
+        for ax in (1, 2):
+            key <<= cb[ax]
+            key |= cells[:, ax].astype(np.int64) + (1 << (cb[ax] - 1))
+        for ax in range(3):
+            key <<= sb[ax]
+            key |= sub[:, ax].astype(np.int64)
         return key
 
     def keys(self, coords: np.ndarray) -> np.ndarray:

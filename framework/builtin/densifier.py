@@ -109,8 +109,16 @@ class SubvoxelDensifier(Densifier):
             k = np.asarray(index.cells_for(self.size), np.int64)
             g = voxel_coords(points, index.grid)
             cells = floor_divide_rows(g, k)
-            # which third of the voxel, on the grid
-            return cells, np.clip(floor_divide_rows((g - cells * k) * 3, k), 0, 2) if with_sub else None
+            if not with_sub:
+                return cells, None
+            # which third of the voxel, on the grid (one column at a time: (n, 3) broadcasts are slow)
+            sub = np.empty_like(cells)
+            for ax in range(3):
+                t = g[:, ax] - cells[:, ax] * k[ax]
+                t *= 3
+                np.floor_divide(t, k[ax], out=t)
+                np.clip(t, 0, 2, out=sub[:, ax])
+            return cells, sub
         t = np.asarray(points, np.float64) / self.size
         cells = np.floor(t).astype(np.int64)
         return cells, np.clip(np.floor((t - cells) * 3).astype(np.int64), 0, 2) if with_sub else None
