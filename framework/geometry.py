@@ -661,6 +661,15 @@ def cell_slots(known: np.ndarray, cells: np.ndarray) -> np.ndarray:
     return out
 
 
+def reduce_columns(ufunc: np.ufunc, a: np.ndarray) -> np.ndarray:
+    """``ufunc.reduce(a, axis=1)`` ``(g,)`` of a 2-D ``(g, c)`` array with a few columns (a plan's 9),
+    one column at a time: numpy's reduction over short rows costs ~20 ns per row, 2-3x this."""
+    out = a[:, 0].copy()
+    for j in range(1, a.shape[1]):
+        ufunc(out, a[:, j], out=out)
+    return out
+
+
 def expand_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Concatenate ``arange(s, s + c)`` for every pair: ``(sum(counts),)`` int64, vectorised."""
     counts = np.asarray(counts, np.int64)
@@ -761,8 +770,8 @@ class CellPlan:
             ranges = CellLabelRanges.of(table.directory(), labels)
         u = ranges.win_max.shape[1] - 2
         flat = np.minimum(self.col_cell, u + 1) + self.col_ncell * (u + 2)  # (g, 9)
-        g_max = np.take(ranges.win_max, flat, mode="clip").max(axis=1, initial=-1)
-        g_min = np.take(ranges.win_min, flat, mode="clip").min(axis=1, initial=np.iinfo(np.int64).max)
+        g_max = reduce_columns(np.maximum, np.take(ranges.win_max, flat, mode="clip"))
+        g_min = reduce_columns(np.minimum, np.take(ranges.win_min, flat, mode="clip"))
         return replace(self, label_min=g_min, label_max=g_max)
 
     def own_cells(self, table: KeyTable) -> "CellPlan":
@@ -934,7 +943,7 @@ class LabelBoxes:
         es = self.entry_start[plan.col_cell[groups]]
         ee = self.entry_start[plan.col_cell[groups] + plan.col_ncell[groups]]
         ent = expand_ranges(es.ravel(), (ee - es).ravel())  # group by group
-        per_group = ee.sum(axis=1) - es.sum(axis=1)
+        per_group = reduce_columns(np.add, ee - es)
         owner = np.repeat(np.arange(len(groups)), per_group)
         box = [(np.minimum.reduceat(q[ax], gfirst)[owner], np.maximum.reduceat(q[ax], gfirst)[owner])
                if len(rows) else (np.zeros(0, np.float32),) * 2 for ax in range(3)]
@@ -1097,7 +1106,7 @@ def radius_blocks(
         sel = np.zeros(9, bool)
         sel[list(columns)] = True
         col_cnt = np.where(sel[None, :], col_cnt, 0)
-    gcand = col_cnt.sum(axis=1)  # candidates per group
+    gcand = reduce_columns(np.add, col_cnt)  # candidates per group
     nsub = (gcount + width - 1) // width
     sub_group = np.repeat(np.arange(g), nsub)
     sub_rank = run_ranks(nsub)
