@@ -1112,17 +1112,22 @@ def radius_blocks(
     sub_rank = run_ranks(nsub)
     sub_start = starts[sub_group] + sub_rank * width
     sub_size = np.minimum(width, gcount[sub_group] - sub_rank * width)
+    sub_size[gcand[sub_group] == 0] = 0  # sub-groups without candidates: none of the sizes below
+    sizes, by_size = sort_stable(sub_size)  # the sub-groups of each size, ascending (one sort, not one pass per size)
+    bounds = np.searchsorted(sizes, np.arange(1, width + 2)).tolist()
     for k in range(1, width + 1):
-        subs = np.flatnonzero((sub_size == k) & (gcand[sub_group] > 0))
+        subs = by_size[bounds[k - 1]:bounds[k]]
         if not len(subs):
             continue
         grp = sub_group[subs]
         m = gcand[grp]
         cum = np.cumsum(m * k)
         n_chunks = int(cum[-1] // max_pairs) + 1
-        cuts = np.searchsorted(cum, np.arange(1, n_chunks) * max_pairs, side="left") + 1
-        edges = np.unique(np.clip(np.r_[0, cuts, len(subs)], 0, len(subs)))
-        for a, b in zip(edges[:-1].tolist(), edges[1:].tolist()):
+        edges = [0, len(subs)]  # one chunk, usually: no array calls (their overhead is the step's cost)
+        if n_chunks > 1:
+            cuts = np.searchsorted(cum, np.arange(1, n_chunks) * max_pairs, side="left") + 1
+            edges = sorted({0, len(subs), *np.minimum(cuts, len(subs)).tolist()})
+        for a, b in zip(edges[:-1], edges[1:]):
             gs = grp[a:b]
             cand = expand_ranges(col_lo[gs].ravel(), col_cnt[gs].ravel())
             rows = order[sub_start[subs[a:b]][None, :] + np.arange(k)[:, None]]
