@@ -746,8 +746,10 @@ class CellPlan:
 
     _PER_GROUP = ("col_lo", "col_cnt", "col_cell", "col_ncell", "cell_key", "label_min", "label_max")
 
-    def subset(self, active: np.ndarray) -> "CellPlan":
-        """The plan of the queries with ``active`` ``(N,)`` bool set (no new searches)."""
+    def subset(self, active: np.ndarray, only: Optional[Sequence[str]] = None) -> "CellPlan":
+        """The plan of the queries with ``active`` ``(N,)`` bool set (no new searches). ``only``: the
+        per-group fields to keep (e.g. ``("col_lo", "col_cnt")``, what :func:`radius_blocks` reads
+        without labels); the others are None in the result."""
         at = np.flatnonzero(active[self.order])  # positions in ``order`` of the queries kept
         order = self.order[at]
         if 8 * len(at) < len(self.order):  # a few queries: search their groups rather than label all
@@ -756,7 +758,8 @@ class CellPlan:
             gid = np.repeat(np.arange(len(self.starts)), self.gcount)[at]
         first = run_starts(gid)
         groups = gid[first]
-        per_group = {name: getattr(self, name)[groups] for name in self._PER_GROUP if getattr(self, name) is not None}
+        per_group = {name: (getattr(self, name)[groups] if only is None or name in only else None)
+                     for name in self._PER_GROUP if getattr(self, name) is not None}
         return replace(self, order=order, starts=first, gcount=np.diff(np.r_[first, len(order)]).astype(np.int64),
                        **per_group)
 

@@ -567,7 +567,9 @@ class _Job:
         if self.q_max is not None:
             self.done |= self.q_max < 0  # no voter in reach: stays unlabelled, as the full vote leaves it
             self.sure_pass(plan)
-            plan = plan.subset(~self.done)  # the same queries' indices: rows stay valid for rows_f and q_t
+            # the same queries' indices (rows stay valid for rows_f and q_t); the vote reads the queries'
+            # label ranges, not the blocks': only the candidate columns are kept
+            plan = plan.subset(~self.done, only=("col_lo", "col_cnt"))
             lap("pass1")
         for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, plan=plan):
             self.vote(block)
