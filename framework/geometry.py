@@ -171,6 +171,27 @@ def run_starts(sorted_values: np.ndarray) -> np.ndarray:
     return np.flatnonzero(head)
 
 
+def offsets_of(counts: np.ndarray) -> np.ndarray:
+    """``(s,)`` int64 exclusive prefix sums of ``counts`` ``(s,)``: where each run starts when runs of
+    these lengths are laid out one after another (``np.r_[0, cumsum(counts)[:-1]]`` without
+    ``np.r_``, whose per-call cost shows at a few dozen calls per frame)."""
+    out = np.empty(len(counts), np.int64)
+    if len(out):
+        out[0] = 0
+        np.cumsum(counts[:-1], out=out[1:])
+    return out
+
+
+def run_lengths(starts: np.ndarray, n: int) -> np.ndarray:
+    """``(u,)`` int64 length of each run from its start ``starts`` ``(u,)`` (ascending) to the next
+    one, the last to ``n`` (``np.diff(np.r_[starts, n])``)."""
+    out = np.empty(len(starts), np.int64)
+    if len(out):
+        np.subtract(starts[1:], starts[:-1], out=out[:-1])
+        out[-1] = n - starts[-1]
+    return out
+
+
 def run_ranks(counts: np.ndarray) -> np.ndarray:
     """``(sum(counts),)`` int64 ``0 .. c - 1`` for each run length ``c`` of ``counts`` ``(s,)``: each
     element's position in its run, for elements laid out run after run."""
@@ -532,7 +553,7 @@ class CellDirectory:
         """The directory of a table's sorted keys."""
         cid = table.keys >> sum(table.layout.sub_bits)
         first = run_starts(cid)
-        return CellDirectory(cid[first], np.r_[first, len(cid)].astype(np.int64))
+        return CellDirectory(cid[first], np.append(first, len(cid)).astype(np.int64))
 
     def label_range(self, labels: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Per-cell smallest non-negative and largest label ``(U,)`` of ``labels`` ``(M,)`` (table order).
@@ -556,7 +577,7 @@ class CellDirectory:
             mixed = mixed[run_starts(mixed)]
             count = self.starts[mixed + 1] - self.starts[mixed]
             sub = np.take(labels, expand_ranges(self.starts[mixed], count), mode="clip")
-            seg = np.r_[0, np.cumsum(count)[:-1]]
+            seg = offsets_of(count)
             lmax[mixed] = np.maximum.reduceat(sub, seg)
             lmin[mixed] = np.minimum.reduceat(np.where(sub >= 0, sub, big), seg)
         return lmin, lmax
@@ -760,7 +781,7 @@ class CellPlan:
         groups = gid[first]
         per_group = {name: (getattr(self, name)[groups] if only is None or name in only else None)
                      for name in self._PER_GROUP if getattr(self, name) is not None}
-        return replace(self, order=order, starts=first, gcount=np.diff(np.r_[first, len(order)]).astype(np.int64),
+        return replace(self, order=order, starts=first, gcount=run_lengths(first, len(order)),
                        **per_group)
 
     def with_labels(self, table: KeyTable, labels: np.ndarray,
@@ -907,7 +928,8 @@ class LabelBoxes:
         m_lo = np.minimum.reduceat(mp, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
         m_hi = np.maximum.reduceat(mp, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
         # entries in cell order: a single cell's one entry at its start, a mixed cell's in label order
-        entry_start = np.r_[0, np.cumsum(per_cell)].astype(np.int64)
+        entry_start = np.zeros(len(per_cell) + 1, np.int64)
+        np.cumsum(per_cell, out=entry_start[1:])
         e = int(entry_start[-1])
         label = np.empty(e, np.int64)
         lo = np.empty((3, e), np.float32)
@@ -915,7 +937,7 @@ class LabelBoxes:
         at = entry_start[cells[single]]
         label[at], lo[:, at], hi[:, at] = cmax[cells[single]], s_lo, s_hi
         if len(runs):
-            at = entry_start[m_cell] + run_ranks(np.diff(np.r_[run_starts(m_cell), len(runs)]))
+            at = entry_start[m_cell] + run_ranks(run_lengths(run_starts(m_cell), len(runs)))
             label[at], lo[:, at], hi[:, at] = mkey[runs] % width, m_lo, m_hi
         return LabelBoxes(entry_start, label, lo, hi)
 
@@ -942,7 +964,7 @@ class LabelBoxes:
         gcount = plan.gcount[groups]
         rows = plan.order[expand_ranges(plan.starts[groups], gcount)]
         q = [np.take(queries_t[ax], rows, mode="clip") for ax in range(3)]
-        gfirst = np.r_[0, np.cumsum(gcount)[:-1]]
+        gfirst = offsets_of(gcount)
         es = self.entry_start[plan.col_cell[groups]]
         ee = self.entry_start[plan.col_cell[groups] + plan.col_ncell[groups]]
         ent = expand_ranges(es.ravel(), (ee - es).ravel())  # group by group
@@ -958,7 +980,7 @@ class LabelBoxes:
         several = np.flatnonzero(g_min < g_max)
         if len(several):
             n_ent = np.bincount(owner, minlength=len(groups))
-            e_first = np.r_[0, np.cumsum(n_ent)[:-1]]
+            e_first = offsets_of(n_ent)
             sel = expand_ranges(gfirst[several], gcount[several])  # positions in `rows`
             per_q = np.repeat(n_ent[several], gcount[several])
             ent_q = np.take(ent, expand_ranges(np.repeat(e_first[several], gcount[several]), per_q), mode="clip")
@@ -989,7 +1011,7 @@ class LabelBoxes:
         has = counts > 0
         if has.any():
             lab = np.take(self.label, ent, mode="clip")
-            seg = np.r_[0, np.cumsum(counts)[:-1]][has]
+            seg = offsets_of(counts)[has]
             lmin[has] = np.minimum.reduceat(lab, seg)
             lmax[has] = np.maximum.reduceat(lab, seg)
         return lmin, lmax
@@ -1006,7 +1028,7 @@ def _segment_extents(xyz_t: np.ndarray, first: np.ndarray, end: np.ndarray) -> T
     m = xyz_t.shape[1]
     count = end - first
     if 2 * int(count.sum()) < int(end[-1] - first[0]):
-        seg = np.r_[0, np.cumsum(count)[:-1]]
+        seg = offsets_of(count)
         cols = np.take(xyz_t, expand_ranges(first, count), axis=1, mode="clip")
         return np.minimum.reduceat(cols, seg, axis=1), np.maximum.reduceat(cols, seg, axis=1)
     idx = np.stack([first, end], axis=1).ravel()
@@ -1040,7 +1062,7 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float,
     base = sk >> sum(layout.sub_bits)  # cell keys
     starts = run_starts(base)
     base = base[starts]
-    gcount = np.diff(np.r_[starts, n])
+    gcount = run_lengths(starts, n)
     g = len(starts)
     directory = table.directory()
     # cell keys are bit fields (cx, cy, cz): a neighbour cell's key is the group's key plus a constant

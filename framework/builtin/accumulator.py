@@ -36,7 +36,9 @@ from typing import Deque, Optional
 import numpy as np
 
 from labelprop.errors import ConfigError, DataError
-from labelprop.geometry import CellLayout, KeyTable, VoxelIndex, row_view, run_starts, same_bits, voxel_coords
+from labelprop.geometry import (
+    CellLayout, KeyTable, VoxelIndex, row_view, run_lengths, run_starts, same_bits, voxel_coords,
+)
 from labelprop.registry import register
 from labelprop.stages import Accumulator
 from labelprop.types import ReferenceCloud
@@ -373,7 +375,7 @@ class RowMoves:
             at = dead - np.arange(n_dead, dtype=np.int64) + np.searchsorted(merge_pos, dead, side="right")
             first = run_starts(at)
             inside = at[first] < new_m  # dead rows at the end are skipped by no row
-            step[at[first][inside]] += np.diff(np.r_[first, n_dead])[inside]
+            step[at[first][inside]] += run_lengths(first, n_dead)[inside]
         step[:1] -= 1  # src starts at row 0 (plus the dead rows before the first kept one)
         src = np.cumsum(step, out=step)
         return RowMoves(m, dead, merge_pos, new_at, _shifted(old_rows, dead, merge_pos), src, new_m)

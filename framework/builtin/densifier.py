@@ -212,7 +212,7 @@ class SubvoxelDensifier(Densifier):
             streams.insert(1, job.result())
         # each stream is grouped by set (ascending): each output array is the sets' slices of the streams
         # in turn, [current of set 0, reference of set 0 (both parts), current of set 1, ...], as blocks
-        bounds = [np.r_[0, np.cumsum(np.bincount(st.sets, minlength=b))].tolist() for st in streams]
+        bounds = [[0] + np.cumsum(np.bincount(st.sets, minlength=b)).tolist() for st in streams]
         lengths = np.diff(np.sum(bounds, axis=0)).astype(np.int64)
 
         def interleave(arrays) -> np.ndarray:  # one array per stream -> set by set, stream by stream

@@ -19,7 +19,7 @@ from typing import Optional, Tuple
 import numpy as np
 
 from labelprop.errors import ConfigError, DataError
-from labelprop.geometry import run_starts, sort_stable, take_rows
+from labelprop.geometry import run_lengths, run_starts, sort_stable, take_rows
 from labelprop.registry import register
 from labelprop.stages import Fuser
 from labelprop.types import FusedLabels, PointSetBatch, Propagation, SegmentationScores
@@ -45,7 +45,7 @@ def coverage(index: np.ndarray, rows: Optional[np.ndarray] = None) -> Coverage:
     if rows is not None:
         order = np.asarray(rows, np.int64)[order]  # entries in index order -> their score rows
     starts = run_starts(sorted_index)
-    return Coverage(sorted_index[starts], order, starts, np.diff(np.r_[starts, len(sorted_index)]))
+    return Coverage(sorted_index[starts], order, starts, run_lengths(starts, len(sorted_index)))
 
 
 def max_scores_per_point(

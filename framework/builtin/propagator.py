@@ -43,7 +43,7 @@ import numpy as np
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
     CellBlock, CellDirectory, CellLabelRanges, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan,
-    lookup_arrays, radius_blocks, take_rows, voxel_coords,
+    lookup_arrays, offsets_of, radius_blocks, take_rows, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Propagator, RunContext
@@ -633,7 +633,7 @@ class _Job:
         """The uniform-label shortcut on a block: ``(k, s)`` bool, the rows of the block set in
         ``uniform`` ``(k, s)`` with at least ``sure_votes`` sure votes (d^2 <= r2_in) among the block's
         candidates (``d2`` ``(k, Cn)``), settled by :meth:`settle_uniform`."""
-        seg = np.r_[0, np.cumsum(block.counts)[:-1]]
+        seg = offsets_of(block.counts)
         sure = np.add.reduceat(d2 <= np.take(self.voters.r2_in, block.cand, mode="clip")[None, :], seg, axis=1, dtype=np.int32)
         resolved = uniform & (sure >= self.prop.sure_votes)
         self.settle_uniform(block.rows[resolved])
