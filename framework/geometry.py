@@ -74,9 +74,10 @@ def row_view(a: np.ndarray) -> np.ndarray:
 
 
 def take_rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """``a[index]`` for a 2-D array ``(N, k)`` -> ``(n, k)``, through :func:`row_view`."""
+    """``a[index]`` for a 2-D array ``(N, k)`` -> ``(n, k)``, through :func:`row_view` (``np.take`` of
+    the opaque rows: 1.6-2x faster than fancy indexing on them, with the same bounds check)."""
     a = np.ascontiguousarray(a)
-    return row_view(a)[index].view(a.dtype).reshape(-1, a.shape[1])
+    return np.take(row_view(a), index).view(a.dtype).reshape(-1, a.shape[1])
 
 
 TORCH_SORT_MIN = 32768
@@ -779,7 +780,8 @@ class CellPlan:
             gid = np.repeat(np.arange(len(self.starts)), self.gcount)[at]
         first = run_starts(gid)
         groups = gid[first]
-        per_group = {name: (getattr(self, name)[groups] if only is None or name in only else None)
+        # np.take along axis 0: fancy indexing of the (g, 9) rows is ~4x slower
+        per_group = {name: (np.take(getattr(self, name), groups, axis=0) if only is None or name in only else None)
                      for name in self._PER_GROUP if getattr(self, name) is not None}
         return replace(self, order=order, starts=first, gcount=run_lengths(first, len(order)),
                        **per_group)
@@ -816,7 +818,8 @@ class CellPlan:
         """Sorted directory indices ``(c,)`` int64 of the occupied cells in the 27-cell
         neighbourhoods of ``groups`` ``(G,)`` (``num_cells``: the directory's size)."""
         mask = np.zeros(num_cells + 1, bool)
-        mask[expand_ranges(self.col_cell[groups].ravel(), self.col_ncell[groups].ravel())] = True
+        mask[expand_ranges(np.take(self.col_cell, groups, axis=0).ravel(),
+                           np.take(self.col_ncell, groups, axis=0).ravel())] = True
         return np.flatnonzero(mask[:num_cells])
 
 
@@ -965,8 +968,9 @@ class LabelBoxes:
         rows = plan.order[expand_ranges(plan.starts[groups], gcount)]
         q = [np.take(queries_t[ax], rows, mode="clip") for ax in range(3)]
         gfirst = offsets_of(gcount)
-        es = self.entry_start[plan.col_cell[groups]]
-        ee = self.entry_start[plan.col_cell[groups] + plan.col_ncell[groups]]
+        cell = np.take(plan.col_cell, groups, axis=0)
+        es = np.take(self.entry_start, cell)
+        ee = np.take(self.entry_start, cell + np.take(plan.col_ncell, groups, axis=0))
         ent = expand_ranges(es.ravel(), (ee - es).ravel())  # group by group
         per_group = reduce_columns(np.add, ee - es)
         owner = np.repeat(np.arange(len(groups)), per_group)
@@ -1085,8 +1089,8 @@ def cell_plan(table: KeyTable, grid: float, queries: np.ndarray, radius: float,
         at += 1
     col_cell = np.ascontiguousarray(first.reshape(9, g).T)  # (g, 9) rows: later steps gather whole groups
     col_ncell = np.ascontiguousarray(count.reshape(9, g).T)
-    col_lo = directory.starts[col_cell]
-    return CellPlan(order, starts, gcount, col_lo, directory.starts[col_cell + col_ncell] - col_lo, col_cell,
+    col_lo = np.take(directory.starts, col_cell)
+    return CellPlan(order, starts, gcount, col_lo, np.take(directory.starts, col_cell + col_ncell) - col_lo, col_cell,
                     col_ncell, base)
 
 
@@ -1154,7 +1158,7 @@ def radius_blocks(
             edges = sorted({0, len(subs), *np.minimum(cuts, len(subs)).tolist()})
         for a, b in zip(edges[:-1], edges[1:]):
             gs = grp[a:b]
-            cand = expand_ranges(col_lo[gs].ravel(), col_cnt[gs].ravel())
+            cand = expand_ranges(np.take(col_lo, gs, axis=0).ravel(), np.take(col_cnt, gs, axis=0).ravel())
             rows = order[sub_start[subs[a:b]][None, :] + np.arange(k)[:, None]]
             if g_min is None:
                 yield CellBlock(rows, cand, m[a:b])

@@ -293,7 +293,7 @@ class VoxelWindowAccumulator(Accumulator):
         out = self._target(mv.new_m)
         new, old = plan.new_rows, plan.old_rows
         pts = row_view(np.ascontiguousarray(points))
-        mv.apply(row_view(out.xyz), row_view(live.xyz), pts[new], pts[old])
+        mv.apply(row_view(out.xyz), row_view(live.xyz), np.take(pts, new), np.take(pts, old))
         mv.apply(out.keys, live.keys, new_keys, None)  # a voxel taken over keeps its key
         mv.apply(out.frames, live.frames, plan.frame, plan.frame)
         inten = None if intensity is None else np.asarray(intensity, np.float32).reshape(-1)
@@ -407,6 +407,11 @@ class RowMoves:
         """The scan's values after :meth:`move`: ``new_values`` (array or scalar) at ``new_at`` and
         ``old_values`` (or None: kept) at ``old_at``."""
         dst = out[:self.new_m]
+        if dst.dtype.kind == "V":  # opaque rows (the points): np.put is 2x faster than fancy assignment there
+            np.put(dst, self.new_at, new_values)
+            if old_values is not None:
+                np.put(dst, self.old_at, old_values)
+            return
         dst[self.new_at] = new_values
         if old_values is not None:
             dst[self.old_at] = old_values
