@@ -180,27 +180,29 @@ class SubvoxelDensifier(Densifier):
                 grouped = hit[argsort_stable(slot)]  # ascending rows inside each voxel
                 n_u = np.bincount(slot, minlength=len(uniq))
                 cnt = n_u[inv]
-                rows = finite[grouped[expand_ranges((np.cumsum(n_u) - n_u)[inv], cnt)]]
+                rows = np.take(finite, np.take(grouped, expand_ranges(np.take(np.cumsum(n_u) - n_u, inv), cnt)))
                 sets = np.repeat(set_of_sel, cnt)
             else:
                 o = argsort_stable(clusters.cluster_id)
                 rows, sets = pidx[o], clusters.cluster_id[o]
-            labels = (scan.labels[rows].astype(np.int64, copy=False) if scan.labels is not None
+            # np.take rather than fancy indexing for these large gathers (~1.5x faster)
+            labels = (np.take(scan.labels, rows).astype(np.int64, copy=False) if scan.labels is not None
                       else np.full(len(rows), -1, np.int64))
-            intensity = None if scan.intensity is None else scan.intensity[rows].astype(np.float32, copy=False)
+            intensity = (None if scan.intensity is None
+                         else np.take(scan.intensity, rows).astype(np.float32, copy=False))
             return _Stream(rows, sets, take_rows(points, rows), labels, intensity)
 
         def reference_stream(a: int, z: int):  # the reference points of selected voxels a..z-1, grouped by set
             _, once, again = unique_first_inverse(sel_keys[a:z])
             rows_u, rcnt_u = self._reference_rows(reference, sel_cells[a:z][once])
-            rcnt = rcnt_u[again]
-            rows = rows_u[expand_ranges((np.cumsum(rcnt_u) - rcnt_u)[again], rcnt)]
+            rcnt = np.take(rcnt_u, again)
+            rows = np.take(rows_u, expand_ranges(np.take(np.cumsum(rcnt_u) - rcnt_u, again), rcnt))
             sets = np.repeat(set_of_sel[a:z], rcnt)
             pts = take_rows(np.ascontiguousarray(reference.points, np.float32), rows)
-            labels = reference.labels[rows].astype(np.int64, copy=False)
+            labels = np.take(reference.labels, rows).astype(np.int64, copy=False)
             intensity = None  # unknown for these points (none taken: an empty array)
             if reference.intensity is not None or not len(rows):
-                intensity = (reference.intensity[rows] if len(rows) else np.zeros(0)).astype(np.float32, copy=False)
+                intensity = (np.take(reference.intensity, rows) if len(rows) else np.zeros(0)).astype(np.float32, copy=False)
             return _Stream(rows, sets, pts, labels, intensity)
 
         # the streams only read, mostly in large numpy passes (which release the GIL): a thread takes
