@@ -197,7 +197,7 @@ def run_ranks(counts: np.ndarray) -> np.ndarray:
     """``(sum(counts),)`` int64 ``0 .. c - 1`` for each run length ``c`` of ``counts`` ``(s,)``: each
     element's position in its run, for elements laid out run after run."""
     counts = np.asarray(counts, np.int64)
-    return np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
+    return np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(offsets_of(counts), counts)
 
 
 def pack_keys(coords: np.ndarray) -> np.ndarray:

@@ -57,6 +57,12 @@ STAGES_USED = {
 }
 
 
+def _prepared(plan) -> dict:
+    """The keyword that hands a stage its prepared plan: passed only when there is one, so stages
+    without the optional step keep their plain signature."""
+    return {} if plan is None else {"prepared": plan}
+
+
 def transform(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """Apply a ``(4, 4)`` pose to ``(N, 3)`` points; float32 out (computed in float64).
 
@@ -154,9 +160,9 @@ class Pipeline:
         seconds: Dict[str, float] = {}
         tick = time.perf_counter
 
-        def timed(name: str, fn, *args):
+        def timed(name: str, fn, *args, **kwargs):
             t0 = tick()
-            out = fn(*args)
+            out = fn(*args, **kwargs)
             seconds[name] = seconds.get(name, 0.0) + tick() - t0
             return out
 
@@ -188,10 +194,7 @@ class Pipeline:
         if not self.segmenter.uses_ground_truth and batch.labels is not None:
             batch.labels = None  # a network never sees ground truth at inference
         scores, fusion_plan = self._segment(n, propagation, batch, seconds)
-        if fusion_plan is None:
-            fused = timed("fuser", self.fuser.fuse, n, propagation, batch, scores)
-        else:
-            fused = timed("fuser", lambda: self.fuser.fuse(n, propagation, batch, scores, prepared=fusion_plan))
+        fused = timed("fuser", self.fuser.fuse, n, propagation, batch, scores, **_prepared(fusion_plan))
 
         if self.accumulator is not None and ok:
             if self.segmenter.uses_ground_truth and scan.labels is not None:
@@ -200,10 +203,7 @@ class Pipeline:
             else:
                 ins_labels, ins_conf = fused.labels, fused.confidences
             args = (points_world, ins_labels, ins_conf, scan.frame, pose, scan.intensity)
-            if prepared is None:
-                timed("accumulator", self.accumulator.insert, *args)
-            else:
-                timed("accumulator", lambda: self.accumulator.insert(*args, prepared=prepared))
+            timed("accumulator", self.accumulator.insert, *args, **_prepared(prepared))
 
         return FrameResult(
             scan=scan, pose=pose, odometry_ok=ok, odometry_message=message, points_world=points_world,

@@ -13,8 +13,9 @@ Per frame the pipeline calls, in order::
     clusterer.cluster(xyz_world, residual)       -> Clusters        (these two in a thread,
     densifier.densify(xyz_world, scan, clusters, reference) -> PointSetBatch   beside:)
     accumulator.prepare_insert(xyz_world, ...)   -> plan or None     (when the accumulator has one)
-    segmenter.segment(batch)                     -> SegmentationScores
-    fuser.fuse(len(scan), propagation, batch, scores) -> FusedLabels
+    segmenter.segment(batch)                     -> SegmentationScores   (in a thread beside:)
+    fuser.prepare(len(scan), propagation, batch) -> plan or None     (when the fuser has one)
+    fuser.fuse(len(scan), propagation, batch, scores, [prepared=plan]) -> FusedLabels
     accumulator.insert(xyz_world, labels, confidences, frame, ..., [prepared=plan])
 """
 

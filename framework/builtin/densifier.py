@@ -27,8 +27,8 @@ import numpy as np
 
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
-    CellLayout, KeyTable, VoxelIndex, argsort_stable, cell_slots, expand_ranges, finite_rows, floor_divide_rows, pack_keys,
-    take_rows, unique_first_inverse, unique_sorted, voxel_coords,
+    CellLayout, KeyTable, VoxelIndex, argsort_stable, cell_slots, expand_ranges, finite_rows, floor_divide_rows, offsets_of,
+    pack_keys, take_rows, unique_first_inverse, unique_sorted, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Densifier
@@ -180,7 +180,7 @@ class SubvoxelDensifier(Densifier):
                 grouped = hit[argsort_stable(slot)]  # ascending rows inside each voxel
                 n_u = np.bincount(slot, minlength=len(uniq))
                 cnt = n_u[inv]
-                rows = np.take(finite, np.take(grouped, expand_ranges(np.take(np.cumsum(n_u) - n_u, inv), cnt)))
+                rows = np.take(finite, np.take(grouped, expand_ranges(np.take(offsets_of(n_u), inv), cnt)))
                 sets = np.repeat(set_of_sel, cnt)
             else:
                 o = argsort_stable(clusters.cluster_id)
@@ -196,7 +196,7 @@ class SubvoxelDensifier(Densifier):
             _, once, again = unique_first_inverse(sel_keys[a:z])
             rows_u, rcnt_u = self._reference_rows(reference, sel_cells[a:z][once])
             rcnt = np.take(rcnt_u, again)
-            rows = np.take(rows_u, expand_ranges(np.take(np.cumsum(rcnt_u) - rcnt_u, again), rcnt))
+            rows = np.take(rows_u, expand_ranges(np.take(offsets_of(rcnt_u), again), rcnt))
             sets = np.repeat(set_of_sel[a:z], rcnt)
             pts = take_rows(np.ascontiguousarray(reference.points, np.float32), rows)
             labels = np.take(reference.labels, rows).astype(np.int64, copy=False)

@@ -88,7 +88,8 @@ class RadiusVotePropagator(Propagator):
     ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``; with workers, a worker does
     the lookup while this process takes the reference, the table's cell directory and the per-cell
     label ranges into shared memory (``lookup`` is then the hand-over and what is left to wait),
-    ``share``: the queries into shared memory, ``wait``: for the workers after this process's
+    ``share``: the output arrays (and the scan, when it was looked up before) into shared memory,
+    each part gathering its own queries, ``wait``: for the workers after this process's
     part, ``collect``: the results back, the query-side steps being this process's part);
     ``labelprop-bench`` reports their medians.
     """
