@@ -77,7 +77,7 @@ class RadiusVotePropagator(Propagator):
     max_pairs: candidate pairs per processing chunk (bounds memory).
     workers: processes sharing each frame (a worker looks the scan up while this process shares
         the reference and its cells; then the plan, label reach and both passes are split), the reference and
-        the queries in shared memory: 1 (default) runs everything in
+        the scan in shared memory: 1 (default) runs everything in
         this process, ``n > 1`` adds ``n - 1`` worker processes, 0 one process per CPU. Results are
         identical; on 2 cores 2 workers take ~30 % off that part (docs/performance.md). Frames of
         fewer than ``parallel_min_queries`` queries stay in this process. Workers are spawned, so a
