@@ -103,3 +103,19 @@ def test_converged_kmeans_is_a_lloyd_fixed_point(k):
     nearest = ids[d2.argmin(axis=1)]
     # a tie within float32 rounding could go either way; with these distances there is none
     np.testing.assert_array_equal(nearest, assign)
+
+
+def test_incremental_centre_sums_reach_the_same_fixed_point():
+    """A uniform cloud has no cluster structure, so Lloyd's iterations go on for a long time with a
+    few points moving each time: the centres' sums are then updated by the points that moved. At
+    convergence every point's nearest cluster mean, summed afresh in float64, must be its own."""
+    from labelprop.builtin.clusterer import kmeans
+
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-30, 30, (6000, 3))
+    assign = kmeans(x, 20, np.random.default_rng(0), max_iterations=500)
+    ids = np.unique(assign)
+    assert len(ids) == 20
+    means = np.stack([x[assign == j].mean(axis=0) for j in ids])
+    d2 = ((x[:, None, :] - means[None]) ** 2).sum(axis=-1)
+    np.testing.assert_array_equal(ids[d2.argmin(axis=1)], assign)

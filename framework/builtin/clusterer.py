@@ -2,7 +2,8 @@
 
 k-means++ initialisation (a loop over the K_c centres, vectorised over points),
 then Lloyd iterations (torch: one float32 matrix product and a packed-key min per
-iteration) until the assignment stops changing or ``max_iterations``. Empty
+iteration; the centres' sums updated by the points that changed cluster) until the
+assignment stops changing or ``max_iterations``. Empty
 clusters are re-seeded with the point farthest from its centre. Fewer residual
 points than K_c gives at most one cluster per distinct point; no residual point
 gives ``Clusters.none()``.
@@ -26,8 +27,12 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
     """Cluster ``x`` ``(R, D)`` float into at most ``k`` groups; returns ``(R,)`` int64 ids in ``0..k-1``.
 
     k-means++ seeding in numpy float64, then Lloyd iterations: the assignment is one
-    ``(K, D + 1) x (D + 1, R)`` float32 torch product giving ``|x - c|^2`` on centred points and a
-    min over packed keys (below); the centres are means accumulated in float64. torch rather than
+    ``(K, D + 2) x (D + 2, R)`` float32 torch product giving ``|x - c|^2`` on centred points and a
+    min over packed keys (below); the centres are means of float64 sums. Once fewer than a quarter
+    of the points change cluster, the sums are updated by those points alone (added to their new
+    cluster, taken from their old one) rather than summed again: the iterations after the first
+    few move a few hundred of ~23k points (assignments identical to the full sums on the
+    simulated drive's 39 frames). torch rather than
     numpy for the product: numpy's OpenBLAS threads spin after each product and slow whatever runs
     next (the K-means alone ran 1.7x slower with them), and numpy's argmin over short rows is slow.
     """
@@ -55,15 +60,16 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
     first = rng.integers(r)
     centres[0] = [c[first] for c in cols]
     d2 = sq_dist(centres[0], np.empty(r))
+    d2_t = torch.from_numpy(d2)  # torch's cumsum: the same sequential float64 sums, ~3x faster than numpy's
     buf = np.empty(r)
     for c in range(1, k):
         total = d2.sum()
-        idx = rng.integers(r) if total <= 0 else int(np.searchsorted(np.cumsum(d2), rng.random() * total))
+        idx = rng.integers(r) if total <= 0 else int(np.searchsorted(torch.cumsum(d2_t, 0).numpy(), rng.random() * total))
         centres[c] = [col[min(idx, r - 1)] for col in cols]
         np.minimum(d2, sq_dist(centres[c], buf), out=d2)
 
-    xt = torch.from_numpy(np.stack(cols + [np.ones(r)]).astype(np.float32))  # (D + 1, R)
-    x_sq = torch.from_numpy(xn.astype(np.float32))
+    # rows (x, 1, |x|^2) against centre columns (-2 c, |c|^2, 1): the product is |x - c|^2
+    xt = torch.from_numpy(np.stack(cols + [np.ones(r), xn]).astype(np.float32))  # (D + 2, R)
     bits = max(1, (k - 1).bit_length())
     # the argmin as a min over packed keys: non-negative float32 squared distances order like their
     # bit patterns as int32; the low `bits` mantissa bits are replaced by the centre index, so one int32
@@ -76,12 +82,12 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
     assign = np.full(r, -1, np.int64)
     d2 = torch.empty((k, r), dtype=torch.float32)  # reused: a fresh 2 MB array per iteration costs page faults
     key = d2.view(torch.int32)
+    counts = sums = None
     for _ in range(max(1, int(max_iterations))):
-        # |x - c|^2 = |c|^2 - 2 x.c + |x|^2: one (K, D + 1) x (D + 1, R) product
-        ca = torch.from_numpy(np.concatenate([-2.0 * cf, (cf * cf).sum(axis=1, keepdims=True)], axis=1)
-                              .astype(np.float32))
+        # |x - c|^2 = |c|^2 - 2 x.c + |x|^2: one (K, D + 2) x (D + 2, R) product
+        ca = torch.from_numpy(np.concatenate([-2.0 * cf, (cf * cf).sum(axis=1, keepdims=True), np.ones((k, 1))],
+                                             axis=1).astype(np.float32))
         torch.matmul(ca, xt, out=d2)  # (K, R)
-        d2 += x_sq
         if packed:
             d2.clamp_(min=0.0)
             key &= keep_bits
@@ -89,14 +95,22 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
             new = (key.amin(dim=0) & ((1 << bits) - 1)).numpy().astype(np.int64)
         else:
             new = d2.argmin(dim=0).numpy()
-        if np.array_equal(new, assign):
+        moved = None if counts is None else np.flatnonzero(new != assign)
+        if moved is not None and not len(moved):
             break
+        if moved is None or 4 * len(moved) > r:
+            counts = np.bincount(new, minlength=k)
+            sums = [np.bincount(new, weights=col, minlength=k) for col in cols]
+        else:  # the points that moved leave their old cluster's sums and join their new one's
+            to, fro = new[moved], assign[moved]
+            counts = counts + np.bincount(to, minlength=k) - np.bincount(fro, minlength=k)
+            for dim, col in enumerate(cols):
+                cm = col[moved]
+                sums[dim] = sums[dim] + np.bincount(to, weights=cm, minlength=k) - np.bincount(fro, weights=cm, minlength=k)
         assign = new
-        counts = np.bincount(assign, minlength=k)
         nonempty = counts > 0
-        for dim, col in enumerate(cols):
-            sums = np.bincount(assign, weights=col, minlength=k)
-            cf[nonempty, dim] = sums[nonempty] / counts[nonempty]
+        for dim in range(dims):
+            cf[nonempty, dim] = sums[dim][nonempty] / counts[nonempty]
         empty = np.flatnonzero(~nonempty)
         if len(empty):  # re-seed empty clusters with the worst-fitted points
             if x is None:
