@@ -135,9 +135,9 @@ def test_cell_slots_finds_each_known_cell_on_the_dense_and_the_sorted_path(monke
 
 
 def test_the_threaded_split_of_the_reference_side_changes_no_point_set(monkeypatch):
-    """A thread gathers the reference points of the first selected voxels while this one takes the
-    current points and the rest: wherever the split falls (inside a set too), every array of the batch
-    is the one-thread result, in the same order."""
+    """A thread finds the reference rows of the first selected voxels while this one finds the current
+    rows and the rest, then each thread gathers half of the sets into place: wherever the split falls
+    (inside a set too), every array of the batch is the one-thread result, in the same order."""
     import labelprop.builtin.densifier as densifier
 
     rng = np.random.default_rng(5)

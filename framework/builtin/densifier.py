@@ -13,9 +13,10 @@ Each cluster's point set is every current point in its selected voxels
 propagation module") followed by every reference point in them. With
 ``context_current=False`` only the cluster's own residual points are taken.
 
-The reference points of the first ``REFERENCE_IN_THREAD`` of the selected voxels are gathered in a
-second thread while this one takes the current points and the other reference points (both only
-read; the batch is the same as in one thread, docs/performance.md).
+Two threads share the work (both only read; the batch is the same as in one thread,
+docs/performance.md): a second thread finds the reference rows of the first ``REFERENCE_IN_THREAD``
+of the selected voxels while this one finds the current rows and the other reference rows; then each
+thread gathers the values of half of the sets straight into the batch's arrays.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import numpy as np
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
     CellLayout, KeyTable, VoxelIndex, argsort_stable, cell_slots, expand_ranges, finite_rows, floor_divide_rows, offsets_of,
-    pack_keys, take_rows, unique_first_inverse, unique_sorted, voxel_coords,
+    pack_keys, row_view, take_rows, unique_first_inverse, unique_sorted, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Densifier
@@ -38,8 +39,8 @@ from labelprop.workers import InThread, one_torch_thread
 log = logging.getLogger(__name__)
 
 REFERENCE_IN_THREAD = 0.7
-"""Share of the selected voxels whose reference points a second thread gathers while this one takes the
-current points and the rest (the reference side costs ~2.3x the current side on the simulated drive)."""
+"""Share of the selected voxels whose reference rows a second thread finds while this one finds the
+current rows and the rest."""
 
 _BITS = np.array([[bx, by, bz] for bx in (0, 1) for by in (0, 1) for bz in (0, 1)], np.int64)  # (8, 3)
 
@@ -170,7 +171,7 @@ class SubvoxelDensifier(Densifier):
         sel_keys = pack_keys(sel_cells)
         uniq, first, inv = unique_first_inverse(sel_keys)
 
-        def current_stream():  # the current points of the selected voxels, grouped by set
+        def current_rows() -> Tuple[np.ndarray, np.ndarray]:  # the current points of the selected voxels
             if self.context_current:
                 finite, every = finite_rows(points)
                 cur_cells = self._voxelise(points if every else take_rows(points, finite), index, with_sub=False)[0]
@@ -181,76 +182,140 @@ class SubvoxelDensifier(Densifier):
                 n_u = np.bincount(slot, minlength=len(uniq))
                 cnt = n_u[inv]
                 rows = np.take(finite, np.take(grouped, expand_ranges(np.take(offsets_of(n_u), inv), cnt)))
-                sets = np.repeat(set_of_sel, cnt)
-            else:
-                o = argsort_stable(clusters.cluster_id)
-                rows, sets = pidx[o], clusters.cluster_id[o]
-            # np.take rather than fancy indexing for these large gathers (~1.5x faster)
-            labels = (np.take(scan.labels, rows).astype(np.int64, copy=False) if scan.labels is not None
-                      else np.full(len(rows), -1, np.int64))
-            intensity = (None if scan.intensity is None
-                         else np.take(scan.intensity, rows).astype(np.float32, copy=False))
-            return _Stream(rows, sets, take_rows(points, rows), labels, intensity)
+                return rows, np.bincount(set_of_sel, weights=cnt, minlength=b).astype(np.int64)
+            o = argsort_stable(clusters.cluster_id)
+            return pidx[o], np.bincount(clusters.cluster_id, minlength=b).astype(np.int64)
 
-        def reference_stream(a: int, z: int):  # the reference points of selected voxels a..z-1, grouped by set
+        def reference_rows(a: int, z: int) -> Tuple[np.ndarray, np.ndarray]:  # those of selected voxels a..z-1
             _, once, again = unique_first_inverse(sel_keys[a:z])
             rows_u, rcnt_u = self._reference_rows(reference, sel_cells[a:z][once])
             rcnt = np.take(rcnt_u, again)
             rows = np.take(rows_u, expand_ranges(np.take(offsets_of(rcnt_u), again), rcnt))
-            sets = np.repeat(set_of_sel[a:z], rcnt)
-            pts = take_rows(np.ascontiguousarray(reference.points, np.float32), rows)
-            labels = np.take(reference.labels, rows).astype(np.int64, copy=False)
-            intensity = None  # unknown for these points (none taken: an empty array)
-            if reference.intensity is not None or not len(rows):
-                intensity = (np.take(reference.intensity, rows) if len(rows) else np.zeros(0)).astype(np.float32, copy=False)
-            return _Stream(rows, sets, pts, labels, intensity)
+            return rows, np.bincount(set_of_sel[a:z], weights=rcnt, minlength=b).astype(np.int64)
 
-        # the streams only read, mostly in large numpy passes (which release the GIL): a thread takes
-        # the reference points of the first selected voxels, this one the current points, then the rest
+        # which rows, in two threads (the steps only read, mostly in large numpy passes that release the
+        # GIL): a thread finds the reference rows of the first selected voxels, this one the current rows,
+        # then the rest; each list is grouped by set (ascending)
         split = int(round(len(sel_cells) * REFERENCE_IN_THREAD))
         with one_torch_thread():
-            job = InThread(lambda: reference_stream(0, split), name="labelprop-densifier")
-            streams = [current_stream(), reference_stream(split, len(sel_cells))]
-            streams.insert(1, job.result())
-        # each stream is grouped by set (ascending): each output array is the sets' slices of the streams
-        # in turn, [current of set 0, reference of set 0 (both parts), current of set 1, ...], as blocks
-        bounds = [[0] + np.cumsum(np.bincount(st.sets, minlength=b)).tolist() for st in streams]
-        lengths = np.diff(np.sum(bounds, axis=0)).astype(np.int64)
-
-        def interleave(arrays) -> np.ndarray:  # one array per stream -> set by set, stream by stream
-            pieces = [arr[bd[i]:bd[i + 1]] for i in range(b) for arr, bd in zip(arrays, bounds)]
-            return np.concatenate(pieces) if pieces else arrays[0][:0]
-
-        cur, refs = streams[0], streams[1:]
-        n_c = len(cur.rows)
-        out_pts = interleave([st.points for st in streams])
-        scan_index = interleave([cur.rows] + [np.full(len(r.rows), -1, np.int64) for r in refs])
-        reference_index = interleave([np.full(n_c, -1, np.int64)] + [r.rows for r in refs])
-        is_current = interleave([np.ones(n_c, bool)] + [np.zeros(len(r.rows), bool) for r in refs])
-        labels = interleave([st.labels for st in streams])
-        # intensity when the scan has it and every reference point taken has it too
-        intensity = (interleave([st.intensity for st in streams])
-                     if all(st.intensity is not None for st in streams) else None)
+            job = InThread(lambda: reference_rows(0, split), name="labelprop-densifier")
+            pieces = [current_rows(), None, reference_rows(split, len(sel_cells))]
+            pieces[1] = job.result()
+            layout = _BatchLayout.of([c for _, c in pieces])
+            ref_has_intensity = reference.intensity is not None or not layout.reference_points
+            out = _BatchArrays.empty(layout.total, scan.intensity is not None and ref_has_intensity)
+            sources = [_Source.of_scan(points, scan)] + [_Source.of_reference(reference)] * 2
+            # then the values, straight into place (set by set: [current, reference part 1, part 2]), the
+            # sets split in two halves of about as many points, one per thread
+            cut = layout.half()
+            job = InThread(lambda: out.fill(layout, pieces, sources, cut, b), name="labelprop-densifier")
+            out.fill(layout, pieces, sources, 0, cut)
+            job.result()
+        lengths = layout.lengths
         keep = lengths > 0
         if not keep.all():  # cannot happen (a cluster holds its own points), kept for safety
             log.debug("densifier: %d empty sets dropped", (~keep).sum())
             lengths = lengths[keep]
         return PointSetBatch(
-            points=out_pts, lengths=lengths, intensity=intensity, labels=labels,
-            scan_index=scan_index, reference_index=reference_index, is_current=is_current,
+            points=out.points, lengths=lengths, intensity=out.intensity, labels=out.labels,
+            scan_index=out.scan_index, reference_index=out.reference_index, is_current=out.is_current,
         )
 
 
-class _Stream(NamedTuple):
-    """The points one stream of :meth:`SubvoxelDensifier.densify` takes, grouped by set (ascending):
-    ``rows`` ``(p,)`` int64 (scan rows, or reference rows), ``sets`` ``(p,)`` int64, ``points``
-    ``(p, 3)`` float32, ``labels`` ``(p,)`` int64, ``intensity`` ``(p,)`` float32 or None."""
+class _BatchLayout(NamedTuple):
+    """Where each piece of the batch goes: ``counts`` ``(k, b)`` int64 rows of list ``k`` (the current
+    rows, then the reference rows in parts) in set ``b``; ``at`` ``(k, b)`` int64 the first batch row
+    of each piece (set by set, list by list inside a set); ``first`` ``(k, b)`` int64 the piece's first
+    position in its list; ``lengths`` ``(b,)`` int64 points per set; ``total``."""
 
-    rows: np.ndarray
-    sets: np.ndarray
+    counts: np.ndarray
+    at: np.ndarray
+    first: np.ndarray
+    lengths: np.ndarray
+    total: int
+
+    @staticmethod
+    def of(counts) -> "_BatchLayout":
+        counts = np.stack(counts)  # (k, b)
+        lengths = counts.sum(axis=0)
+        inside = np.cumsum(counts, axis=0) - counts  # the piece's offset inside its set
+        at = offsets_of(lengths)[None, :] + inside
+        first = np.cumsum(counts, axis=1) - counts
+        return _BatchLayout(counts, at, first, lengths, int(lengths.sum()))
+
+    @property
+    def reference_points(self) -> int:
+        return int(self.counts[1:].sum())
+
+    def half(self) -> int:
+        """The first set of the second half: the sets before it hold about half of the points."""
+        if not self.total:
+            return 0
+        return int(np.searchsorted(np.cumsum(self.lengths), self.total / 2))
+
+
+class _Source(NamedTuple):
+    """The arrays a list of rows reads: ``points`` opaque ``(n,)`` rows (:func:`row_view`), ``labels``
+    ``(n,)`` (None: -1), ``intensity`` ``(n,)`` or None, and whether they are the current scan's."""
+
+    points: np.ndarray
+    labels: Optional[np.ndarray]
+    intensity: Optional[np.ndarray]
+    current: bool
+
+    @staticmethod
+    def of_scan(points: np.ndarray, scan: Scan) -> "_Source":
+        labels = None if scan.labels is None else np.asarray(scan.labels).astype(np.int64, copy=False)
+        intensity = None if scan.intensity is None else np.asarray(scan.intensity).astype(np.float32, copy=False)
+        return _Source(row_view(points), labels, intensity, True)
+
+    @staticmethod
+    def of_reference(reference: ReferenceCloud) -> "_Source":
+        intensity = None if reference.intensity is None else np.asarray(reference.intensity).astype(np.float32, copy=False)
+        return _Source(row_view(np.ascontiguousarray(reference.points, np.float32)),
+                       np.asarray(reference.labels).astype(np.int64, copy=False), intensity, False)
+
+
+class _BatchArrays(NamedTuple):
+    """The arrays of a :class:`PointSetBatch` being filled (``intensity`` None when a piece lacks it)."""
+
     points: np.ndarray
     labels: np.ndarray
     intensity: Optional[np.ndarray]
+    scan_index: np.ndarray
+    reference_index: np.ndarray
+    is_current: np.ndarray
+
+    @staticmethod
+    def empty(total: int, with_intensity: bool) -> "_BatchArrays":
+        return _BatchArrays(np.empty((total, 3), np.float32), np.empty(total, np.int64),
+                            np.empty(total, np.float32) if with_intensity else None,
+                            np.empty(total, np.int64), np.empty(total, np.int64), np.empty(total, bool))
+
+    def fill(self, layout: _BatchLayout, pieces, sources, s0: int, s1: int) -> None:
+        """Sets ``s0 .. s1 - 1``: each piece's values gathered from its source straight into place
+        (``np.take`` into the batch's slices, no stream arrays and no interleaving copy)."""
+        points = row_view(self.points)
+        for k, ((rows, _), src) in enumerate(zip(pieces, sources)):
+            index_out, other_out = (self.scan_index, self.reference_index) if src.current else (
+                self.reference_index, self.scan_index)
+            for s in range(s0, s1):
+                n = int(layout.counts[k, s])
+                if not n:
+                    continue
+                at, first = int(layout.at[k, s]), int(layout.first[k, s])
+                dst = slice(at, at + n)
+                r = rows[first:first + n]
+                np.take(src.points, r, out=points[dst], mode="clip")  # rows are valid: no buffered bounds test
+                if src.labels is None:
+                    self.labels[dst] = -1
+                else:
+                    np.take(src.labels, r, out=self.labels[dst], mode="clip")
+                if self.intensity is not None:
+                    np.take(src.intensity, r, out=self.intensity[dst], mode="clip")
+                index_out[dst] = r
+                other_out[dst] = -1
+                self.is_current[dst] = src.current
 
 
 def _empty_batch(scan: Scan, reference: ReferenceCloud) -> PointSetBatch:
