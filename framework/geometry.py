@@ -335,11 +335,17 @@ class KeyTable:
     def ordered(self) -> bool:
         return self._slots is None
 
-    def set_ordered(self, keys: np.ndarray) -> None:
+    def set_ordered(self, keys: np.ndarray, directory: Optional["CellDirectory"] = None) -> None:
         """The owner's rows are in key order: ``keys`` ``(M,)`` int64 sorted unique, row ``i`` has
-        ``keys[i]`` (no slot array is kept)."""
+        ``keys[i]`` (no slot array is kept). ``directory``: :meth:`CellDirectory.of_keys` of these
+        keys when the owner computed it beforehand (the accumulator does, beside the frame's other
+        stages), else computed on first use."""
         self.keys = keys
         self._slots = None
+        if directory is not None:
+            if len(directory.starts) != len(directory.cell_keys) + 1 or int(directory.starts[-1]) != len(keys):
+                raise ValueError("set_ordered: the directory was made for other keys")
+            self._directory = directory
 
     def rows_of(self, pos: np.ndarray) -> np.ndarray:
         """The owner's rows ``(n,)`` int64 at table positions ``pos`` ``(n,)`` int64."""
@@ -503,13 +509,20 @@ def lookup_arrays(layout: CellLayout, table_keys: np.ndarray, points: np.ndarray
                   grid: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The fields ``(rows, keys, pos, hit)`` of a :class:`PointLookup` of ``points`` ``(N, 3)`` float32
     in a table of ``layout`` with sorted keys ``table_keys`` (see :meth:`KeyTable.lookup`)."""
+    rows, keys = sorted_voxel_keys(layout, points, grid)
+    pos, hit = locate_keys(table_keys, keys)
+    return rows, keys, pos, hit
+
+
+def sorted_voxel_keys(layout: CellLayout, points: np.ndarray, grid: float) -> Tuple[np.ndarray, np.ndarray]:
+    """The table-free part of :func:`lookup_arrays`: ``(rows (n,), keys (n,))`` int64, the rows of the
+    finite points of ``points`` ``(N, 3)`` float32 sorted by their voxel keys in ``layout``
+    (ascending rows within a voxel), and those keys."""
     pts = np.asarray(points, np.float32).reshape(-1, 3)
     rows, every = finite_rows(pts)
     keys = layout.keys(voxel_coords(pts if every else take_rows(pts, rows), grid))
     keys, order = sort_stable(keys)  # stable: a voxel's rows stay ascending
-    rows = rows[order]
-    pos, hit = locate_keys(table_keys, keys)
-    return rows, keys, pos, hit
+    return rows[order], keys
 
 
 @dataclass
@@ -552,9 +565,16 @@ class CellDirectory:
     @staticmethod
     def of(table: "KeyTable") -> "CellDirectory":
         """The directory of a table's sorted keys."""
-        cid = table.keys >> sum(table.layout.sub_bits)
+        return CellDirectory.of_keys(table.keys, table.layout)
+
+    @staticmethod
+    def of_keys(keys: np.ndarray, layout: "CellLayout") -> "CellDirectory":
+        """The directory of sorted unique keys ``(M,)`` int64 of ``layout``."""
+        cid = keys >> sum(layout.sub_bits)
         first = run_starts(cid)
-        return CellDirectory(cid[first], np.append(first, len(cid)).astype(np.int64))
+        starts = np.empty(len(first) + 1, np.int64)
+        starts[:-1], starts[-1] = first, len(cid)
+        return CellDirectory(cid[first], starts)
 
     def label_range(self, labels: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Per-cell smallest non-negative and largest label ``(U,)`` of ``labels`` ``(M,)`` (table order).

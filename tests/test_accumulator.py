@@ -256,6 +256,10 @@ def test_rows_follow_the_window_rules_and_the_key_order():
             tab = acc.index.tables[next(iter(acc.index.tables))]
             assert tab.ordered and (np.diff(tab.keys) > 0).all()
             np.testing.assert_array_equal(tab.keys, tab.layout.keys(voxel_coords(ref.points, acc.grid_size)))
+            # the cell directory the insert computed beforehand is the one of the table's keys now
+            d, fresh = tab.directory(), CellDirectory.of_keys(tab.keys, tab.layout)
+            np.testing.assert_array_equal(d.cell_keys, fresh.cell_keys)
+            np.testing.assert_array_equal(d.starts, fresh.starts)
             got = {tuple(c): i for i, c in enumerate(voxel_coords(ref.points, acc.grid_size).tolist())}
             assert set(got) == set(model.voxels)
             rows = np.array([got[k] for k in model.voxels], np.int64)

@@ -37,7 +37,7 @@ import numpy as np
 
 from labelprop.errors import ConfigError, DataError
 from labelprop.geometry import (
-    CellLayout, KeyTable, VoxelIndex, row_view, run_lengths, run_starts, same_bits, voxel_coords,
+    CellDirectory, CellLayout, KeyTable, VoxelIndex, row_view, run_lengths, run_starts, same_bits, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Accumulator
@@ -274,6 +274,9 @@ class VoxelWindowAccumulator(Accumulator):
         )
         self._plans += 1
         self._write_label_free(plan, points, keys[new], intensity)
+        # the new table's cell directory (its keys are final here): computed beside the frame's other
+        # stages rather than by the next frame's first reader
+        plan.directory = CellDirectory.of_keys(self._target(moves.new_m).keys[:moves.new_m], self._primary.layout)
         return plan
 
     def _target(self, need: int) -> _Rows:
@@ -327,7 +330,7 @@ class VoxelWindowAccumulator(Accumulator):
         mv.place(out.conf, cf_new, cf_old)
         self._live = 1 - self._live
         self._m = mv.new_m
-        self._primary.set_ordered(out.keys[:mv.new_m])
+        self._primary.set_ordered(out.keys[:mv.new_m], directory=plan.directory)
         self.index.renumber(self._primary, mv.new_row_of, mv.new_at,
                             lambda: voxel_coords(out.xyz[mv.new_at], self.grid_size))
         self._next_seq = plan.seq + 1
@@ -433,7 +436,7 @@ class InsertPlan:
     ``replaced`` (min-motion rule) or ``evicted`` (full window) the entry that leaves, or None;
     ``new_rows`` ``(a,)`` and ``old_rows`` ``(o,)`` int64 the scan rows kept (one per voxel, in
     voxel-key order) whose voxel is new, and those whose voxel is already live; ``moves`` where every
-    row goes."""
+    row goes; ``directory`` the primary table's cell directory after the insert."""
 
     version: int
     plan: int
@@ -447,6 +450,7 @@ class InsertPlan:
     new_rows: np.ndarray
     old_rows: np.ndarray
     moves: RowMoves
+    directory: Optional[CellDirectory] = None
 
     def matches(self, version: int, plan: int, points: np.ndarray, frame: int, pose: np.ndarray) -> bool:
         """True when made for this scan (bitwise equal points, equal frame and pose) on the

@@ -43,7 +43,7 @@ import numpy as np
 from labelprop.errors import ConfigError
 from labelprop.geometry import (
     CellBlock, CellDirectory, CellLabelRanges, CellLayout, CellPlan, KeyTable, LabelBoxes, VoxelIndex, block_sq_dists, cell_plan,
-    lookup_arrays, offsets_of, radius_blocks, take_rows, voxel_coords,
+    locate_keys, offsets_of, radius_blocks, sorted_voxel_keys, take_rows, voxel_coords,
 )
 from labelprop.registry import register
 from labelprop.stages import Propagator, RunContext
@@ -85,9 +85,10 @@ class RadiusVotePropagator(Propagator):
 
     After each call, ``step_seconds`` holds the wall time of its steps (``lookup``: the scan's
     voxel keys and table positions, which the accumulator's insert then reuses; ``reference``,
-    ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``; with workers, a worker does
-    the lookup while this process takes the reference, the table's cell directory and the per-cell
-    label ranges into shared memory (``lookup`` is then the hand-over and what is left to wait),
+    ``plan``, ``label_ranges``, ``label_reach``, ``pass1``, ``pass2``; with workers, a worker sorts
+    the scan by voxel key while this process takes the table's keys, the reference, its cell
+    directory and the per-cell label ranges into shared memory (``lookup`` is then the hand-over
+    and what is left to wait; each part finds its own queries' table positions, in ``plan``),
     ``share``: the output arrays (and the scan, when it was looked up before) into shared memory,
     each part gathering its own queries, ``wait``: for the workers after this process's
     part, ``collect``: the results back, the query-side steps being this process's part);
@@ -294,9 +295,11 @@ class RadiusVotePropagator(Propagator):
     def _propagate_parts(self, table: KeyTable, grid: float, reference: ReferenceCloud, points: np.ndarray,
                          out: Propagation, parts: int, lap: "_Laps") -> Propagation:
         """The frame over ``parts`` processes, all reading its arrays from shared memory. A worker
-        looks the scan up in the table (:func:`labelprop.geometry.lookup_arrays`) while this process
-        shares the reference, the cell directory and the label ranges; then this one does part 0 of
-        the query side, the workers the others, each writing its queries' results into shared memory."""
+        sorts the scan by voxel key (:func:`labelprop.geometry.sorted_voxel_keys`) while this process
+        shares the table's keys, the reference, the cell directory and the label ranges; then this one
+        does part 0 of the query side, the workers the others, each finding its queries' table
+        positions and writing its results into shared memory. The whole lookup is then kept for the
+        accumulator's insert."""
         if self._shared is None:
             self._shared = SharedArrays()
             self._pool = WorkerPool(self.workers - 1)
@@ -310,29 +313,28 @@ class RadiusVotePropagator(Propagator):
                 sh.array(name, (len(points),), dtype)  # the scan's lookup, which every part reads
             lookup = table.remembered_lookup(points, grid)
             pending = contextlib.nullcontext()  # looked up before on this table (by this process)
-            points_shared = lookup is None  # the worker's lookup reads them, then every part its queries
-            if lookup is None:
-                sh.put("table_keys", table.keys)
-                sh.put("points", points)
-                pending = self._pool.run(lookup_part, sh, 2, layout=table.layout.k, grid=grid)
+            located = lookup is not None  # else each part finds its own queries' table positions
+            if not located:
+                sh.put("points", points)  # the worker's keys read them, then every part its queries
+                pending = self._pool.run(sorted_keys_part, sh, 2, layout=table.layout.k, grid=grid)
                 lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting
             with pending:
+                if not located:
+                    sh.put("table_keys", table.keys)
                 voters = self._sorted_reference(table, reference, C, shared=sh)
                 lap("reference")
                 cells = self._share_cells(table, voters, sh)
                 lap("label_ranges")
                 v = sh.views()
-                if lookup is None:
+                if not located:
                     (found,) = pending.wait()
-                    lookup = table.remember_lookup(points, grid, *(v[k][:found].copy() for k in (
-                        "lk_rows", "lk_keys", "lk_pos", "lk_hit")))
                 else:
                     found = len(lookup.rows)
                     v["lk_rows"][:found], v["lk_keys"][:found], v["lk_pos"][:found] = lookup.rows, lookup.keys, lookup.pos
             lap("lookup")
-            if not len(lookup.rows):
+            if not found:
                 return out
-            if not points_shared:  # each part gathers its own queries from the scan
+            if located:  # each part gathers its own queries from the scan
                 sh.put("points", points)
             sh.array("out_labels", (len(points),), np.int64).fill(-1)
             sh.array("out_conf", (len(points),), np.float32).fill(0.0)
@@ -340,7 +342,7 @@ class RadiusVotePropagator(Propagator):
             params = {k: getattr(self, k) for k in ("d_p", "search_voxel", "min_weight", "kernel", "confidence",
                                                      "hash_cell", "max_pairs")}
             task = dict(params=params, layout=table.layout.k, grid=grid, table_size=len(table),
-                        label_set=self.context.label_set, cells=cells, found=len(lookup.rows))
+                        label_set=self.context.label_set, cells=cells, found=found, located=located)
             with self._pool.run(solve_part, sh, parts, **task) as pending:
                 solve_part(sh.views(), {"owner": self}, 0, parts, lap=lap, **task)
                 t0 = time.perf_counter()
@@ -350,6 +352,8 @@ class RadiusVotePropagator(Propagator):
         views = sh.views()
         out.labels[:] = views["out_labels"]
         out.confidences[:] = views["out_conf"]
+        if not located:  # the whole lookup, now that every part has placed its queries: the insert reuses it
+            table.remember_lookup(points, grid, *(views[k][:found].copy() for k in ("lk_rows", "lk_keys", "lk_pos", "lk_hit")))
         lap("collect")
         return out
 
@@ -417,14 +421,14 @@ def usable_cpus() -> int:
     return max(1, os.cpu_count() or 1)
 
 
-def lookup_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, layout,
-                grid: float) -> int:
-    """Worker task: the scan's lookup (:func:`labelprop.geometry.lookup_arrays`) in the frame's table
-    into the shared ``lk_*`` arrays. Returns the number of finite points (their used length)."""
-    layout = CellLayout(tuple(layout))
-    rows, keys, pos, hit = lookup_arrays(layout, arrays["table_keys"], arrays["points"], grid)
+def sorted_keys_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, layout,
+                     grid: float) -> int:
+    """Worker task: the table-free part of the scan's lookup (:func:`labelprop.geometry.sorted_voxel_keys`)
+    into the shared ``lk_rows`` and ``lk_keys`` (each part then finds its own queries' table positions).
+    Returns the number of finite points (their used length)."""
+    rows, keys = sorted_voxel_keys(CellLayout(tuple(layout)), arrays["points"], grid)
     f = len(rows)
-    arrays["lk_rows"][:f], arrays["lk_keys"][:f], arrays["lk_pos"][:f], arrays["lk_hit"][:f] = rows, keys, pos, hit
+    arrays["lk_rows"][:f], arrays["lk_keys"][:f] = rows, keys
     return f
 
 
@@ -467,11 +471,14 @@ def part_rows(keys: np.ndarray, sub_bits: int, part: int, parts: int) -> np.ndar
 
 
 def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, params: Dict, layout, grid: float,
-               table_size: int, label_set, cells: int, found: int, lap: Optional["_Laps"] = None) -> int:
+               table_size: int, label_set, cells: int, found: int, located: bool = True,
+               lap: Optional["_Laps"] = None) -> int:
     """One part of a split frame (see :meth:`RadiusVotePropagator._propagate_parts`): in a worker, or in
     the owner for part 0 (``state["owner"]``: the owner's propagator). ``cells``: the used length of
-    the shared cell directory; ``found``: of the lookup arrays (the scan's finite points). Returns
-    the part's query count."""
+    the shared cell directory; ``found``: of the lookup arrays (the scan's finite points);
+    ``located``: the lookup's table positions are known, else the part finds those of its queries
+    in the shared table keys and writes them (and the hits) into the lookup arrays. Returns the
+    part's query count."""
     prop = state.get("owner")
     if prop is None:  # a worker: its propagator is built once per configuration and label set
         key = (tuple(sorted(params.items())), label_set.name, tuple(label_set.classes), tuple(label_set.dynamic))
@@ -488,7 +495,12 @@ def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int
     out = Propagation(labels=arrays["out_labels"], confidences=arrays["out_conf"])
     ranges = CellLabelRanges(arrays["win_min"], arrays["win_max"]) if prop.confidence == "sum" else None
     rows = arrays["lk_rows"][:found][sel]
-    solve_queries(prop, table, grid, take_rows(arrays["points"], rows), keys[sel], arrays["lk_pos"][:found][sel],
+    if located:
+        pos = arrays["lk_pos"][:found][sel]
+    else:
+        pos, hit = locate_keys(arrays["table_keys"], keys[sel])
+        arrays["lk_pos"][:found][sel], arrays["lk_hit"][:found][sel] = pos, hit
+    solve_queries(prop, table, grid, take_rows(arrays["points"], rows), keys[sel], pos,
                   rows, voters, out, lap if lap is not None else _Laps({}), ranges=ranges)
     return len(sel)
 
