@@ -75,9 +75,9 @@ class RadiusVotePropagator(Propagator):
     hash_cell: ``radius`` (cells of the radius) or ``search_voxel`` (cells of
         exactly ``search_voxel``, all 27 neighbours visited; slower, same result).
     max_pairs: candidate pairs per processing chunk (bounds memory).
-    workers: processes sharing each frame (a worker looks the scan up while this process shares
-        the reference and its cells; then the plan, label reach and both passes are split), the reference and
-        the scan in shared memory: 1 (default) runs everything in
+    workers: processes sharing each frame (a worker sorts the scan by voxel key while this process
+        shares the table, the reference and its cells; then the table search, plan, label reach and
+        both passes are split), the reference and the scan in shared memory: 1 (default) runs everything in
         this process, ``n > 1`` adds ``n - 1`` worker processes, 0 one process per CPU. Results are
         identical; on 2 cores 2 workers take ~30 % off that part (docs/performance.md). Frames of
         fewer than ``parallel_min_queries`` queries stay in this process. Workers are spawned, so a
@@ -360,7 +360,7 @@ class RadiusVotePropagator(Propagator):
     def _share_cells(self, table: KeyTable, voters: "_Voters", sh: SharedArrays) -> int:
         """The table's cell directory and (``confidence="sum"``) the voters' per-cell label ranges
         (:class:`~labelprop.geometry.CellLabelRanges`), once for all the parts, into ``sh`` (this
-        process computes them while a worker looks the scan up). Returns the number of cells."""
+        process computes them while a worker sorts the scan). Returns the number of cells."""
         directory = table.directory()
         u = len(directory.cell_keys)
         v = sh.views()
