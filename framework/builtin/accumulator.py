@@ -273,10 +273,10 @@ class VoxelWindowAccumulator(Accumulator):
             new_rows=rows[new], old_rows=rows[old], moves=moves,
         )
         self._plans += 1
-        self._write_label_free(plan, points, keys[new], intensity)
+        out = self._write_label_free(plan, points, keys[new], intensity)
         # the new table's cell directory (its keys are final here): computed beside the frame's other
         # stages rather than by the next frame's first reader
-        plan.directory = CellDirectory.of_keys(self._target(moves.new_m).keys[:moves.new_m], self._primary.layout)
+        plan.directory = CellDirectory.of_keys(out.keys[:moves.new_m], self._primary.layout)
         return plan
 
     def _target(self, need: int) -> _Rows:
@@ -288,10 +288,10 @@ class VoxelWindowAccumulator(Accumulator):
         return self._sets[idle]
 
     def _write_label_free(self, plan: "InsertPlan", points: np.ndarray, new_keys: np.ndarray,
-                          intensity: Optional[np.ndarray]) -> None:
+                          intensity: Optional[np.ndarray]) -> _Rows:
         """Keys, points, frames, intensity and window entries of the rows after ``plan``, into the idle
         set, and the rows that stay of the labels and confidences (the live ones do not change before
-        the commit, which then only writes the scan's)."""
+        the commit, which then only writes the scan's). Returns that row set."""
         mv, live = plan.moves, self._rows
         out = self._target(mv.new_m)
         new, old = plan.new_rows, plan.old_rows
@@ -305,6 +305,7 @@ class VoxelWindowAccumulator(Accumulator):
         mv.apply(out.seq, live.seq, plan.seq, plan.seq)
         mv.move(out.labels, live.labels)
         mv.move(out.conf, live.conf)
+        return out
 
     @staticmethod
     def _row_values(labels: np.ndarray, confidences: np.ndarray, rows: np.ndarray):

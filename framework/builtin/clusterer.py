@@ -103,10 +103,13 @@ def kmeans(x: np.ndarray, k: int, rng: np.random.Generator, max_iterations: int 
             sums = [np.bincount(new, weights=col, minlength=k) for col in cols]
         else:  # the points that moved leave their old cluster's sums and join their new one's
             to, fro = new[moved], assign[moved]
-            counts = counts + np.bincount(to, minlength=k) - np.bincount(fro, minlength=k)
+
+            def moved_in(weights=None):  # per cluster: what the moved points bring, less what they take away
+                return np.bincount(to, weights=weights, minlength=k) - np.bincount(fro, weights=weights, minlength=k)
+
+            counts = counts + moved_in()
             for dim, col in enumerate(cols):
-                cm = col[moved]
-                sums[dim] = sums[dim] + np.bincount(to, weights=cm, minlength=k) - np.bincount(fro, weights=cm, minlength=k)
+                sums[dim] = sums[dim] + moved_in(col[moved])
         assign = new
         nonempty = counts > 0
         for dim in range(dims):
