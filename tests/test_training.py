@@ -18,7 +18,8 @@ from labelprop.training.losses import lovasz_softmax, training_loss
 from labelprop.training.module import TrainingDiverged
 from labelprop.training.run import sample_specs, train
 from labelprop.training.samples import Sample, cache_key, load_or_generate
-from labelprop.training.sampling import ClassIndex, DrawSampler, class_weights
+from labelprop.training.options import class_weights
+from labelprop.training.sampling import ClassIndex, DrawSampler
 
 from conftest import run_cli, write_tiny_sequence
 from training_helpers import compose_train, make_registry, net_state
@@ -347,17 +348,41 @@ def test_options_come_from_their_dataclasses():
     """The train task builds its option dataclasses from the config by their fields (no copy of each
     setting): values converted to the fields' types, nested groups checked key by key, defaults kept."""
     from labelprop.errors import ConfigError
-    from labelprop.training.datamodule import DataOptions
-    from labelprop.training.module import OptimOptions
+    from labelprop.training.options import DataOptions, LossOptions, OptimOptions
     from labelprop.training.run import options_from
 
     data = {"batch_size": "3", "val_max_samples": None, "augment": {"noise_sigma": 0.01}, "crop": {"radius": 4},
-            "train_sequences": ["00"]}  # a key of another reader: left alone
-    opts = options_from(DataOptions, data, path="data", progress=False)
-    assert opts.batch_size == 3 and opts.val_max_samples is None and opts.progress is False
+            "train_sequences": ["00"]}
+    opts = options_from(DataOptions, data, path="data", strict=True)
+    assert opts.batch_size == 3 and opts.val_max_samples is None and opts.train_sequences == ["00"]
     assert opts.augment.noise_sigma == 0.01 and opts.augment.rotation is True and opts.crop.radius == 4.0
     assert opts.num_workers == DataOptions().num_workers
     with pytest.raises(ConfigError, match="data.augment.nosie_sigma"):
         options_from(DataOptions, {"augment": {"nosie_sigma": 0.01}}, path="data")
-    optim = options_from(OptimOptions, {"lr": 0.01, "class_weights": "none"}, cosine_steps=7)
-    assert (optim.lr, optim.cosine_steps, optim.class_weights, optim.momentum) == (0.01, 7, "none", 0.98)
+    with pytest.raises(ConfigError, match="data.bach_size"):
+        options_from(DataOptions, {"bach_size": 3}, path="data", strict=True)
+    optim = options_from(OptimOptions, {"lr": 0.01}, cosine_steps=7)
+    assert (optim.lr, optim.cosine_steps, optim.momentum) == (0.01, 7, 0.98)
+    with pytest.raises(ConfigError, match="loss.class_weights"):
+        options_from(LossOptions, {"class_weights": "inverse"}, path="loss")
+
+
+def test_train_config_is_the_dataclasses():
+    """conf/train.yaml writes no setting of its own: the composed data/optim/loss/checkpoint nodes and
+    run keys are exactly the dataclasses' defaults, and the schema types them, so a misspelt key or a
+    wrong type fails at composition, before any sample is generated."""
+    import dataclasses
+
+    from hydra.errors import ConfigCompositionException
+    from omegaconf import OmegaConf
+
+    from labelprop.api import compose
+    from labelprop.training.options import TrainSettings
+
+    cfg = compose("train", ["dataset.root=/nonexistent"])
+    expected = dataclasses.asdict(TrainSettings())
+    assert {k: OmegaConf.to_container(cfg[k]) if OmegaConf.is_config(cfg[k]) else cfg[k] for k in expected} == expected
+    assert compose("train", ["dataset.root=/x", "data.augment.noise_sigma=0.02"]).data.augment.noise_sigma == 0.02
+    for bad in ("data.batch_size=twelve", "data.bach_size=3", "optim.learning_rate=0.1"):
+        with pytest.raises(ConfigCompositionException):
+            compose("train", ["dataset.root=/x", bad])

@@ -11,7 +11,10 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from typing import List
+
 from labelprop.registry import KINDS, Registry, config_node
+from labelprop.training.options import TrainSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET = ROOT / "docs" / "configuration.md"
@@ -52,8 +55,16 @@ with `KIND.FIELD=VALUE`.
 | `output.labels` | `true` | write `sequences/NN/predictions/*.label` in the run dir |
 | `output.poses` | `true` | write `sequences/NN/poses.txt` (odometry, lidar frame) |
 
-Training keys are in docs/training.md, simulator keys in docs/simulator.md,
-benchmark keys in `conf/bench.yaml`.
+Simulator keys are in docs/simulator.md, benchmark keys in `conf/bench.yaml`.
+"""
+
+TRAINING_HEADER = """
+## Training keys (`labelprop-train`)
+
+From the dataclasses of `labelprop/training/options.py` (`conf/train.yaml` starts from them as
+`train_schema`; a misspelt key or a value of the wrong type fails at composition). The stage groups
+are those of `labelprop-infer` (below); `trainer.*` are Lightning's own (`conf/trainer/default.yaml`,
+docs/training.md).
 """
 
 
@@ -84,12 +95,12 @@ def _arg_docs(cls: type) -> dict:
     return docs
 
 
-def _parse_args(source: str, docs: dict) -> None:
-    """The ``name: text`` lines of the ``Args:`` section of one docstring, into ``docs``."""
+def _parse_args(source: str, docs: dict, section: str = "Args:") -> None:
+    """The ``name: text`` lines of the ``section`` (``Args:``, ``Attributes:``) of one docstring, into ``docs``."""
     in_args = False
     for raw in source.splitlines():
         line = raw.strip()
-        if line.endswith("Args:"):
+        if line.endswith(section):
             in_args = True
             continue
         if in_args:
@@ -104,8 +115,31 @@ def _parse_args(source: str, docs: dict) -> None:
                 docs[last] += " " + line
 
 
+def _settings_rows(cls: type, prefix: str = "") -> List[str]:
+    """One table row per leaf field of the settings dataclass ``cls`` (nested dataclasses expanded),
+    meanings from the ``Attributes:`` sections of the dataclasses' docstrings."""
+    docs: dict = {}
+    _parse_args(cls.__doc__ or "", docs, section="Attributes:")
+    defaults = cls()
+    rows: List[str] = []
+    for f in dataclasses.fields(cls):
+        value = getattr(defaults, f.name)
+        if dataclasses.is_dataclass(value):
+            rows += _settings_rows(type(value), f"{prefix}{f.name}.")
+            continue
+        meaning = docs.get(f.name, "").replace("|", "\\|")
+        rows.append(f"| `{prefix}{f.name}` | {_type_name(f.type)} | `{_fmt(value)}` | {meaning} |\n")
+    return rows
+
+
+def render_training() -> str:
+    """The training keys' section, from :class:`labelprop.training.options.TrainSettings`."""
+    return "".join([TRAINING_HEADER, "\n| key | type | default | meaning |\n|---|---|---|---|\n",
+                    *_settings_rows(TrainSettings)])
+
+
 def render(registry: Registry) -> str:
-    out = [HEADER]
+    out = [HEADER, render_training()]
     for kind in KINDS:
         entries = [e for e in registry if e.kind == kind]
         if not entries:

@@ -82,6 +82,10 @@ class NetworkSegmenter(Segmenter):
             the evaluation data. Training ignores it.
     """
 
+    thread_safe = True
+    """:meth:`segment` only reads the batch, writes only its own ``step_seconds`` and leaves torch's
+    thread count alone, so the fuser's score-free part may run beside it (:meth:`Fuser.prepare_fuse`);
+    a subclass whose ``prepare`` or ``forward`` breaks that must set it False."""
     network: Optional[torch.nn.Module] = None
     checkpoint_package: ClassVar[Optional[str]] = None
     """Package whose ``checkpoints/*.pt`` are the shipped checkpoints (e.g. ``labelprop_kpconv``)."""

@@ -12,10 +12,10 @@ from typing import Any
 _EXPORTS = {
     "SampleSpec": "samples", "SampleStore": "samples", "Sample": "samples", "cache_key": "samples",
     "generate_samples": "samples", "load_or_generate": "samples",
-    "ClassIndex": "sampling", "DrawSampler": "sampling", "class_weights": "sampling",
+    "ClassIndex": "sampling", "DrawSampler": "sampling", "class_weights": "options",
     "Augmentation": "augment", "lovasz_softmax": "losses", "training_loss": "losses",
-    "DataOptions": "datamodule", "LabelpropDataModule": "datamodule",
-    "OptimOptions": "module", "SegmenterModule": "module", "TrainingDiverged": "module",
+    "DataOptions": "options", "LabelpropDataModule": "datamodule",
+    "OptimOptions": "options", "LossOptions": "options", "TrainSettings": "options", "SegmenterModule": "module", "TrainingDiverged": "module",
     "LastCheckpoint": "callbacks", "train": "run",
 }
 

@@ -42,15 +42,19 @@ def features_for(reflectivity: Optional[str], configured: str) -> str:
     return REFLECTIVITY_FEATURES[reflectivity]
 
 
-@dataclass(frozen=True)
+@dataclass
 class Augmentation:
     """Switches and ranges of the training augmentations.
 
     Attributes:
         rotation: rotate about the vertical axis through the set's centroid by
             ``U[-max_rotation, max_rotation]`` radians.
+        max_rotation: the rotation's bound in radians.
         scale: isotropic scaling about the centroid by ``U[scale_min, scale_max]``.
+        scale_min: the smallest scale factor.
+        scale_max: the largest scale factor.
         noise: per-point Gaussian jitter of std ``noise_sigma`` metres.
+        noise_sigma: the jitter's standard deviation in metres.
         probability: chance each enabled augmentation is applied to a sample.
         dropout_probability: with ``reflectivity=dropout``, chance a sample's reflectivity becomes occupancy.
     """
@@ -93,7 +97,7 @@ class Augmentation:
                       is_current=sample.is_current, index=sample.index)
 
 
-@dataclass(frozen=True)
+@dataclass
 class Crop:
     """Spherical training crops of large samples (KPConv's input spheres).
 

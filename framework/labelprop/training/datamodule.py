@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import logging
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
 
@@ -22,37 +21,11 @@ from torch.utils.data import DataLoader, Dataset
 
 from labelprop.errors import ConfigError
 from labelprop.training.augment import Augmentation, Crop
+from labelprop.training.options import DataOptions
 from labelprop.training.sampling import ClassIndex, DrawSampler
 from labelprop.training.samples import Sample, SampleSpec, SampleStore, concat_samples, load_or_generate
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class DataOptions:
-    """The ``data`` config group (see docs/training.md for each key)."""
-
-    batch_size: int = 12
-    val_batch_size: int = 4
-    num_workers: int = 4
-    steps_per_epoch: int = 1000
-    sampling: str = "balanced"
-    min_class_points: int = 10
-    val_max_samples: Optional[int] = None
-    reflectivity: Optional[str] = "without"
-    augment: Augmentation = field(default_factory=Augmentation)
-    crop: Crop = field(default_factory=Crop)
-    cache: bool = True
-    cache_dir: str = ".cache/labelprop/samples"
-    progress: bool = True
-
-    def __post_init__(self) -> None:
-        if self.batch_size < 1 or self.val_batch_size < 1:
-            raise ConfigError("data.batch_size and data.val_batch_size must be >= 1")
-        if self.steps_per_epoch < 1:
-            raise ConfigError("data.steps_per_epoch must be >= 1")
-        if self.num_workers < 0:
-            raise ConfigError("data.num_workers must be >= 0")
 
 
 class TrainDraws(Dataset):
@@ -120,15 +93,17 @@ class LabelpropDataModule(pl.LightningDataModule):
         segmenter: the bound NetworkSegmenter (its ``prepare`` runs in workers).
         options: batch sizes, sampling, augmentation, cache.
         seed: base seed of sampling and augmentation.
+        progress: a tqdm bar while samples are generated (on the main process).
     """
 
     def __init__(self, train_spec: SampleSpec, val_spec: Optional[SampleSpec], segmenter: Any,
-                 options: DataOptions, seed: int = 0) -> None:
+                 options: DataOptions, seed: int = 0, progress: bool = True) -> None:
         super().__init__()
         self.train_spec, self.val_spec = train_spec, val_spec
         self.segmenter = segmenter
         self.options = options
         self.seed = int(seed)
+        self.progress = bool(progress)
         self.train_store: Optional[SampleStore] = None
         self.val_store: Optional[SampleStore] = None
         self.class_index: Optional[ClassIndex] = None
@@ -136,7 +111,7 @@ class LabelpropDataModule(pl.LightningDataModule):
     # ----- data ---------------------------------------------------------------------
     def _load(self, spec: SampleSpec) -> SampleStore:
         o = self.options
-        return load_or_generate(spec, o.cache, Path(o.cache_dir), progress=o.progress and self._is_main())
+        return load_or_generate(spec, o.cache, Path(o.cache_dir), progress=self.progress and self._is_main())
 
     def _is_main(self) -> bool:
         return self.trainer is None or self.trainer.global_rank == 0

@@ -13,7 +13,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
@@ -23,45 +22,13 @@ import torch
 from labelprop.errors import LabelpropError
 from labelprop.metrics import ConfusionMatrix
 from labelprop.training.losses import training_loss
-from labelprop.training.sampling import class_weights
+from labelprop.training.options import LossOptions, OptimOptions
 
 log = logging.getLogger(__name__)
 
 
 class TrainingDiverged(LabelpropError):
     """The loss (or the weights) became NaN/Inf; the run stops, existing checkpoints are kept intact."""
-
-
-@dataclass(frozen=True)
-class OptimOptions:
-    """The ``optim`` and ``loss`` config groups.
-
-    Attributes:
-        lr: initial learning rate (paper: 0.005). momentum, weight_decay: SGD's.
-        min_lr: learning rate at the end of the cosine. cosine_steps: its length in
-            optimiser steps (None: ``trainer.max_steps``); afterwards lr stays ``min_lr``.
-        lovasz_weight, ce_weight: weights of the two loss terms.
-        class_weights: ``frequency`` (see :func:`labelprop.training.sampling.class_weights`,
-            with ``weight_scale``, ``weight_min``, ``weight_max``) or ``none``.
-    """
-
-    lr: float = 0.005
-    momentum: float = 0.98
-    weight_decay: float = 1e-4
-    min_lr: float = 0.0
-    cosine_steps: int = 400000
-    lovasz_weight: float = 1.0
-    ce_weight: float = 1.0
-    class_weights: str = "frequency"
-    weight_scale: float = 100.0
-    weight_min: float = 0.05
-    weight_max: float = 50.0
-
-    def weights_for(self, frequencies: np.ndarray) -> Optional[np.ndarray]:
-        """Cross-entropy class weights for the training split's label counts (None: unweighted)."""
-        if self.class_weights == "none":
-            return None
-        return class_weights(frequencies, self.weight_scale, (self.weight_min, self.weight_max))
 
 
 class SegmenterModule(pl.LightningModule):
@@ -72,17 +39,19 @@ class SegmenterModule(pl.LightningModule):
 
     Args:
         segmenter: a bound NetworkSegmenter (its network is this module's ``network``).
-        options: optimiser and loss settings.
+        options: the optimiser's settings (``cosine_steps`` resolved: not None).
+        loss: the loss's settings.
         metadata: the checkpoint's ``labelprop`` entry (checked on resume and at inference).
         class_names: label-set class names, for the per-class report.
     """
 
-    def __init__(self, segmenter: Any, options: OptimOptions, metadata: Dict[str, Any],
+    def __init__(self, segmenter: Any, options: OptimOptions, loss: LossOptions, metadata: Dict[str, Any],
                  class_names: Sequence[str]) -> None:
         super().__init__()
         self.segmenter = segmenter
         self.network = segmenter.network
         self.options = options
+        self.loss = loss
         self.metadata = dict(metadata)
         self.class_names = list(class_names)
         self.register_buffer("class_weights", None, persistent=False)
@@ -95,11 +64,11 @@ class SegmenterModule(pl.LightningModule):
     def setup(self, stage: str) -> None:
         dm = getattr(self.trainer, "datamodule", None)
         if stage == "fit" and dm is not None and hasattr(dm, "class_frequencies"):
-            weights = self.options.weights_for(dm.class_frequencies())
+            weights = self.loss.weights_for(dm.class_frequencies())
             self.class_weights = None if weights is None else torch.as_tensor(weights, dtype=torch.float32)
 
     def _loss(self, logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-        o = self.options
+        o = self.loss
         return training_loss(logits, labels, self.class_weights, o.lovasz_weight, o.ce_weight)
 
     # ----- training -----------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Which sample each training draw uses, and the class weights of the loss.
+"""Which sample each training draw uses (the class weights of the loss are in labelprop.training.options).
 
 Draws are numbered globally: batch ``g`` of the run (``g = global_step`` for
 its first draw's batch), on rank ``r`` of ``W``, holds the draws
@@ -19,24 +19,6 @@ from torch.utils.data import Sampler
 log = logging.getLogger(__name__)
 
 SAMPLING_MODES = ("balanced", "uniform")
-
-
-def class_weights(frequencies: np.ndarray, scale: float = 100.0, clip: Tuple[float, float] = (0.05, 50.0)) -> np.ndarray:
-    """``(C,)`` float32 cross-entropy weights from labelled-point counts per class.
-
-    ``w_c = clip(1 / (scale * p_c), lo, hi)`` with ``p_c = n_c / sum(n)`` (the 2023
-    code's formula, ``scale=100``, clip ``[0.05, 50]``). A class with no point gets
-    ``hi`` (it never appears as a target, so its weight only matters if data change).
-    """
-    freq = np.asarray(frequencies, np.float64)
-    total = freq.sum()
-    lo, hi = float(clip[0]), float(clip[1])
-    if total <= 0:
-        return np.ones(len(freq), np.float32)
-    p = freq / total
-    with np.errstate(divide="ignore"):
-        w = np.where(p > 0, 1.0 / (scale * p), hi)
-    return np.clip(w, lo, hi).astype(np.float32)
 
 
 @dataclass

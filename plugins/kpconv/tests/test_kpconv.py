@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 import torch
 
+from labelprop.bench.geometric import synthetic_street
+from labelprop.builtin import (
+    DatasetPoses, KMeansClusterer, NetworkOverrideFuser, RadiusVotePropagator, SubvoxelDensifier,
+    VoxelWindowAccumulator,
+)
 from labelprop.errors import ConfigError, DataError
+from labelprop.labelsets import load_label_set
+from labelprop.pipeline import Pipeline
 from labelprop.registry import Registry, build, config_node
 from labelprop.stages import RunContext
 from labelprop.types import PointSetBatch
@@ -404,3 +411,25 @@ def test_calibrate_neighbor_limits():
     limits = calibrate_neighbor_limits(batch.points, batch.lengths, ratio=0.9)
     assert len(limits) == 5 and all(1 <= v <= 200 for v in limits)
     KPConvSegmenter(neighbor_limits=tuple(limits))  # usable as config
+
+
+def test_the_fusers_preparation_runs_beside_kpconv_and_changes_no_result():
+    """A network segmenter is thread_safe, so the pipeline computes the fuser's score-free part in a
+    thread while KPConv runs (pipeline.overlap); every frame's fused labels, confidences and sources
+    are those of the plain order (same process, same seeded weights: exact)."""
+    ls = load_label_set("semantickitti")
+    assert KPConvSmallSegmenter.thread_safe
+
+    def pipe(overlap: bool) -> Pipeline:
+        stages = dict(odometry=DatasetPoses(), accumulator=VoxelWindowAccumulator(num_scans=2),
+                      propagator=RadiusVotePropagator(), clusterer=KMeansClusterer(num_clusters=4),
+                      densifier=SubvoxelDensifier(), segmenter=KPConvSmallSegmenter(device="cpu"),
+                      fuser=NetworkOverrideFuser())
+        return Pipeline("labelprop", stages, RunContext(label_set=ls, seed=0), overlap=overlap)
+
+    together, alone = pipe(True), pipe(False)
+    for scan in synthetic_street(3, seed=0, beams=16, azimuths=250):
+        a, b = together.process(scan), alone.process(scan)
+        assert len(a.batch)  # the network labelled something
+        for name in ("labels", "confidences", "source"):
+            np.testing.assert_array_equal(getattr(a.fused, name), getattr(b.fused, name))
