@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from labelprop.apps.common import store_configs
 from labelprop.backbone import NetworkSegmenter, input_features
 from labelprop.registry import Registry, register
 from labelprop.stages import Accumulator, Clusterer, Densifier, Propagator
@@ -162,7 +163,7 @@ def make_registry() -> Registry:
     registry = Registry.discover(strict=False)
     for kind, name, cls in TEST_STAGES:
         registry.add(kind, name, cls, distribution="tests")
-    registry.store_configs()
+    store_configs(registry)
     return registry
 
 

@@ -26,10 +26,10 @@ def compose(config_name: str, overrides: Sequence[str] = (), registry: Optional[
     from hydra import initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
 
-    from labelprop.apps.common import CONFIG_PACKAGE, check_stage_choices
+    from labelprop.apps.common import CONFIG_PACKAGE, check_stage_choices, store_configs
 
     registry = registry or Registry.discover()
-    registry.store_configs()
+    store_configs(registry)
     check_stage_choices(list(overrides), registry)
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()

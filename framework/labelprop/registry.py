@@ -188,17 +188,12 @@ class Registry:
 
     # ----- Hydra ----------------------------------------------------------------------
     def store_configs(self) -> None:
-        """Put one structured config per implementation into Hydra's ConfigStore, and the training
-        settings' schema (:func:`~labelprop.training.options.train_schema`, which ``conf/train.yaml``
-        starts from)."""
+        """Put one structured config per implementation into Hydra's ConfigStore."""
         from hydra.core.config_store import ConfigStore
-
-        from labelprop.training.options import TRAIN_SCHEMA, train_schema
 
         store = ConfigStore.instance()
         for entry in self:
             store.store(group=entry.kind, name=entry.name, node=config_node(entry.cls), provider=entry.distribution)
-        store.store(name=TRAIN_SCHEMA, node=train_schema(), provider="labelprop")
 
 
 def unknown_choice_message(kind: str, name: str, available: List[str], failures: Iterable[str] = ()) -> str:

@@ -23,6 +23,7 @@ from labelprop.apps.preflight import AppSpec, _ddp_child, guard_run_dir, preflig
 from labelprop.errors import LabelpropError, PluginError
 from labelprop.io.atomic import write_text as atomic_write_text
 from labelprop.registry import KINDS, Registry, unknown_choice_message
+from labelprop.training.options import store_train_schema
 
 log = logging.getLogger("labelprop")
 
@@ -95,11 +96,19 @@ def deliver_interrupts_until_handled(retry_s: float = 1.0) -> Any:
     return signal.signal(signal.SIGINT, on_sigint)  # the handler it replaces, for run_app to restore
 
 
+def store_configs(registry: Registry) -> None:
+    """Store every config node the config tree composes from, before a composition: the stages'
+    (:meth:`Registry.store_configs`) and the training settings' schema (``conf/train.yaml``'s first
+    default, :func:`labelprop.training.options.store_train_schema`)."""
+    registry.store_configs()
+    store_train_schema()
+
+
 def prepare_registry(argv: Optional[List[str]] = None) -> Registry:
-    """Discover plugins, store their config nodes, validate stage choices in ``argv``."""
+    """Discover plugins, store the config nodes (:func:`store_configs`), validate stage choices in ``argv``."""
     try:
         registry = Registry.discover()
-        registry.store_configs()
+        store_configs(registry)
         check_stage_choices(list(sys.argv[1:] if argv is None else argv), registry)
     except LabelpropError as err:
         fail(str(err))

@@ -1,9 +1,9 @@
 """The settings of ``labelprop-train`` beyond the stage groups: one dataclass per config node.
 
 These dataclasses are the single source of the ``data``, ``optim``, ``loss`` and ``checkpoint``
-nodes and of the top-level run keys: :meth:`labelprop.registry.Registry.store_configs` stores
-:func:`train_schema` (from :class:`TrainSettings`) as the config ``train_schema`` that ``conf/train.yaml`` starts
-from (so every key is typed and checked at composition), the train task builds them from the
+nodes and of the top-level run keys: :func:`store_train_schema` (called by
+:func:`labelprop.apps.common.store_configs` before any composition) stores :func:`train_schema` as
+the config ``train_schema`` that ``conf/train.yaml`` starts from (so every key is typed and checked at composition), the train task builds them from the
 composed config (:func:`labelprop.training.run.options_from`), and ``tools/gen_config_docs.py``
 writes their table in docs/configuration.md from the ``Attributes`` below. numpy only: storing
 the schema must not load torch.
@@ -194,3 +194,10 @@ def train_schema() -> Dict[str, Any]:
     defaults = TrainSettings()
     return {f.name: (type(getattr(defaults, f.name)) if is_dataclass(getattr(defaults, f.name)) else getattr(defaults, f.name))
             for f in fields(TrainSettings)}
+
+
+def store_train_schema() -> None:
+    """Put :func:`train_schema` into Hydra's ConfigStore as :data:`TRAIN_SCHEMA`."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name=TRAIN_SCHEMA, node=train_schema(), provider="labelprop")
