@@ -18,14 +18,17 @@ infer() { local dir=$1; shift; [ -f "$out/$dir/done" ] && return 0
 tg=(target=sk,sk32,pff,ns 'report.columns=[sk,sk32,pff,ns]')
 infer sk_labelprop experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=labelprop segmenter=kpconv_small segmenter.checkpoint=demo segmenter.device=cpu
 infer sk_single_scan experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=single_scan segmenter=kpconv_small segmenter.checkpoint=demo_single_scan segmenter.device=cpu
+infer sk_pseudo_dense experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=pseudo_dense segmenter=kpconv_small segmenter.checkpoint=demo_pseudo_dense segmenter.device=cpu
 # Geometric ablations of 3DLabelProp (Table 15) with the oracle segmenter (propagation alone) on sk:
-# d_p on 12 frames, N_s on 24 (K_c only moves work between clusters of the network, which the oracle does not
-# have: not run)
+# d_p on 12 frames, N_s on 24; K_c with the cluster model `demo` (K_c decides the network's point sets, which
+# the oracle ignores), 4 frames
 abl=(source=sk target=sk 'report.columns=[sk]' segmenter=ground_truth)
 infer ablation_dp experiment=ablation_dp "${abl[@]}" dataset.frames=12
 infer ablation_ns experiment=ablation_ns "${abl[@]}" dataset.frames=24
+infer ablation_kc experiment=ablation_kc source=sk target=sk 'report.columns=[sk]' segmenter=kpconv_small \
+  segmenter.checkpoint=demo segmenter.device=cpu dataset.frames=4
 # SLAM perturbation (Table 4): 3DLabelProp with the oracle segmenter, exact vs perturbed poses, 12 frames
 infer slam experiment=slam_perturbation pipeline=labelprop segmenter=ground_truth dataset.frames=12 \
   target=sk,ns 'report.columns=[sk,ns]'
-for dir in sk_labelprop sk_single_scan ablation_dp ablation_ns slam; do [ -f "$out/$dir/done" ] || exit 0; done
+for dir in sk_labelprop sk_single_scan sk_pseudo_dense ablation_dp ablation_ns ablation_kc slam; do [ -f "$out/$dir/done" ] || exit 0; done
 nice -n 10 "$bin/labelprop-report" "$out"/sk_* "$out"/ablation_* "$out"/slam out="$out/report"
