@@ -101,3 +101,7 @@ def test_transform_columns_is_the_homogeneous_product():
     pts = rng.normal(size=(20, 3))
     expected = (np.c_[pts, np.ones(20)] @ m.T)[:, :3]
     np.testing.assert_allclose(np.stack(transform_columns(m, *pts.T), axis=1), expected, atol=1e-12)
+    # float32 entries keep float32 columns in float32 (float32 rounding: ~1e-6 relative)
+    single = transform_columns(m, *pts.astype(np.float32).T, dtype=np.float32)
+    assert all(c.dtype == np.float32 for c in single)
+    np.testing.assert_allclose(np.stack(single, axis=1), expected, atol=1e-5)

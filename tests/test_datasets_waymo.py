@@ -250,15 +250,21 @@ def test_shipped_waymo_label_set(tmp_path):
 def _write_pixel_poses(root: Path, truth: dict, shift_per_column: float) -> None:
     """lidar_pose (TOP, return 1): every pixel at its frame's vehicle pose, shifted along world x by
     ``shift_per_column`` metres per column (a vehicle that moved during the sweep)."""
-    values, shapes = [], []
+    images = []
     for f, t in enumerate(truth["times"]):
         world = truth["world"][f]
         img = np.zeros((H, W, 6), np.float32)
         img[..., 2] = np.arctan2(world[1, 0], world[0, 0])           # yaw (the test poses only turn about z)
         img[..., 3:] = world[:3, 3]
         img[..., 3] += shift_per_column * np.arange(W)[None, :]
-        values.append(img.reshape(-1).tolist())
-        shapes.append([H, W, 6])
+        images.append(img)
+    _write_pose_images(root, truth, images)
+
+
+def _write_pose_images(root: Path, truth: dict, images: list) -> None:
+    """lidar_pose (TOP, return 1): one ``(H, W, 6)`` roll, pitch, yaw, x, y, z image per frame."""
+    values = [img.reshape(-1).tolist() for img in images]
+    shapes = [[H, W, 6]] * len(images)
     n = len(truth["times"])
     _write(root / "lidar_pose" / f"{SEGMENT}.parquet", {
         "key.segment_context_name": pa.array([SEGMENT] * n, pa.string()),
@@ -302,3 +308,61 @@ def test_deskew_rotation_order_matches_rz_ry_rx():
     world = np.einsum("nij,nj->ni", rot, veh) + pose[:, 3:]
     back = np.linalg.inv(frame @ ext)
     np.testing.assert_allclose(deskew(pts, pose, ext, frame), world @ back[:3, :3].T + back[:3, 3], atol=1e-4)
+
+
+def _realistic_deskew_input(n: int, seed: int = 4):
+    """Points out to 75 m and per-point poses of a car turning and moving ~1.5 m in a sweep, kilometres
+    from the world origin (where float32 world coordinates would lose millimetres)."""
+    rng = np.random.default_rng(seed)
+    r, az, el = rng.uniform(1, 75, n), rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.31, 0.04, n)
+    pts = np.stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)], 1).astype(np.float32)
+    frame = _yaw(143.0, (4123.4, -2876.2, 35.1))
+    s = rng.uniform(-0.5, 0.5, n)
+    pose = np.c_[rng.normal(0, 0.003, (n, 2)), np.radians(143.0) + 0.05 * s,
+                 4123.4 + 1.5 * s, -2876.2 + 0.4 * s, 35.1 + 0.01 * s].astype(np.float32)
+    return pts, pose, _yaw(30.0, (1.43, 0.0, 2.18)), frame
+
+
+def test_deskew_fast_path_matches_the_reference():
+    """The float32 plane-rotation de-skew against the float64 per-point-matrix reference. Tolerance
+    0.1 mm: float32 rounds a 75 m coordinate to 4-8 um per operation and the fast path chains about
+    ten; the shifts are taken relative to the frame's position, so kilometre world coordinates cost
+    nothing (done in float32 they would cost millimetres)."""
+    from labelprop.datasets.waymo import deskew, deskew_reference
+
+    pts, pose, ext, frame = _realistic_deskew_input(20_000)
+    fast, ref = deskew(pts, pose, ext, frame), deskew_reference(pts, pose, ext, frame)
+    assert fast.dtype == np.float32 and fast.shape == pts.shape
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-4)
+    # and the motion is real: de-skewing moved the points by centimetres to metres
+    assert np.median(np.linalg.norm(ref - pts, axis=1)) > 0.1
+
+
+def test_reader_deskew_matches_the_reference_per_pixel(tmp_path, fixture_set):
+    """The reader's de-skewed points are the reference transform of its raw points with each pixel's
+    own pose (random roll, pitch, yaw and position per pixel), both returns, in the scan's order."""
+    from labelprop.datasets.waymo import deskew_reference
+
+    root = tmp_path / "w"
+    truth = write_segment(root, frames=2)
+    rng = np.random.default_rng(5)
+    images = []
+    for f in range(2):
+        img = np.zeros((H, W, 6), np.float32)
+        world = truth["world"][f]
+        img[..., :2] = rng.normal(0, 0.02, (H, W, 2))
+        img[..., 2] = np.arctan2(world[1, 0], world[0, 0]) + rng.normal(0, 0.05, (H, W))
+        img[..., 3:] = world[:3, 3] + rng.normal(0, 1.0, (H, W, 3))
+        images.append(img)
+    _write_pose_images(root, truth, images)
+    raw = WaymoDataset(root=str(root), label_set=fixture_set, returns=[1, 2], deskew=False)
+    moved = WaymoDataset(root=str(root), label_set=fixture_set, returns=[1, 2])
+    for f in range(2):
+        before, scan = raw.read(SEGMENT, f), moved.read(SEGMENT, f)
+        pixel = np.concatenate([np.flatnonzero(truth["images"][f][r][..., 0] > 0) for r in (0, 1)])
+        expected = deskew_reference(before.points, images[f].reshape(-1, 6)[pixel], truth["extrinsic"],
+                                    truth["world"][f])
+        np.testing.assert_allclose(scan.points, expected, rtol=0, atol=1e-4)
+        for name in ("intensity", "ring", "raw_labels", "labels"):
+            a, b = getattr(scan, name), getattr(before, name)
+            assert (a is None and b is None) or np.array_equal(a, b)

@@ -91,6 +91,41 @@ def test_real_poses_exposed_for_odometry(real_pandaset):
     assert (steps < 3.0).all()  # 10 Hz: under 30 m/s
 
 
+@pytest.mark.parametrize("sensor", ["pandar64", "pandar_gt"])
+def test_real_fast_read_matches_the_reference_path(real_pandaset, sensor):
+    """The one-call inflate and per-coordinate transform give the scan of the plain path
+    (``pandas.read_pickle`` on the file, homogeneous ``inv(pose)``): the same rows in the same order,
+    the same labels, intensities and times; points within 0.1 mm (both are float64 to ~1e-13 m, then
+    rounded to float32, whose step at PandaSet's 300 m reach is 3e-5 m)."""
+    ds = _dataset(real_pandaset, sensor)
+    for frame in (0, 13, 26, 39):
+        fast, ref = ds.read("002", frame), ds.read_reference("002", frame)
+        for name in ("file_index", "raw_labels", "labels", "intensity", "timestamps"):
+            np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
+        np.testing.assert_allclose(fast.points, ref.points, rtol=0, atol=1e-4)
+        np.testing.assert_array_equal(fast.pose, ref.pose)
+        assert fast.file_points == ref.file_points and len(fast) == len(ref)
+
+
+def test_reference_path_is_the_devkit_reading(real_pandaset):
+    """The reference itself, against the data read independently: frame 7's Pandar64 rows of the
+    DataFrame, through the inverse of ``poses.json``'s entry 7 as a rotation and a translation."""
+    ds = _dataset(real_pandaset, "pandar64")
+    scan = ds.read_reference("002", 7)
+    lidar = pd.read_pickle(real_pandaset / "002" / "lidar" / "07.pkl.gz")
+    mine = lidar[lidar["d"] == 0]
+    entry = json.loads((real_pandaset / "002" / "lidar" / "poses.json").read_text())[7]
+    from scipy.spatial.transform import Rotation
+
+    q = entry["heading"]
+    rot = Rotation.from_quat([q["x"], q["y"], q["z"], q["w"]]).as_matrix()
+    t = np.array([entry["position"][k] for k in "xyz"])
+    expected = (mine[["x", "y", "z"]].to_numpy() - t) @ rot  # rot.T applied to row vectors
+    np.testing.assert_allclose(scan.points, expected, rtol=0, atol=1e-4)
+    np.testing.assert_array_equal(scan.file_index, np.flatnonzero(lidar["d"].to_numpy() == 0))
+    np.testing.assert_array_equal(scan.intensity, mine["i"].to_numpy().astype(np.float32))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sensor", ["pandar64", "pandar_gt"])
 def test_real_ground_truth_propagation_end_to_end(real_pandaset, sensor, tmp_path):

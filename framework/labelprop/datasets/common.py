@@ -41,16 +41,24 @@ def rigid(rotation: np.ndarray, translation: Sequence[float]) -> np.ndarray:
     return out
 
 
-def transform_columns(matrix: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray
-                      ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def transform_columns(matrix: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                      dtype: type = np.float64) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``matrix[:3, :3] @ p + matrix[:3, 3]`` for points given as three ``(N,)`` coordinate arrays.
 
     Contiguous per-coordinate products instead of an ``(N, 3) @ (3, 3)`` matmul: with a threaded BLAS
     on a busy machine the matmul costs tens of milliseconds for a scan, the broadcast ``(N, 1) * (3,)``
-    form nearly as much.
+    form nearly as much. ``dtype`` is the matrix entries' type: ``np.float32`` keeps float32 columns in
+    float32 (a float64 entry promotes them to float64).
     """
-    m = np.asarray(matrix, dtype=np.float64)
-    return tuple(m[i, 0] * x + m[i, 1] * y + m[i, 2] * z + m[i, 3] for i in range(3))  # type: ignore[return-value]
+    m = np.asarray(matrix, dtype=dtype)
+    out = []
+    for i in range(3):  # m0 x + m1 y + m2 z + m3, summed in place (the same roundings, fewer fresh arrays)
+        row = m[i, 0] * x
+        row += m[i, 1] * y
+        row += m[i, 2] * z
+        row += m[i, 3]
+        out.append(row)
+    return tuple(out)  # type: ignore[return-value]
 
 
 def frame_window(ids: List, first_frame: int, num_frames: int) -> List:

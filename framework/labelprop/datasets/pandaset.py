@@ -12,6 +12,12 @@ Layout (the dataset's own, read in place)::
 Reading the pickles needs pandas (``pip install 'labelprop[pandaset]'``). Unpickling runs code from the
 file: read only PandaSet files you trust.
 
+Speed (docs/decisions.md, "Readers"): a frame's cost is the inflate of its ~8 MB of pickled arrays.
+:meth:`PandaSetDataset.read` inflates the whole file in one call and unpickles from memory (pandas'
+own ``read_pickle`` streams the gzip in small chunks, which costs about as much again), and puts the
+points into the sensor frame with per-coordinate products; :meth:`PandaSetDataset.read_reference` is
+the plain path (``pandas.read_pickle`` on the file, a homogeneous matrix product) the tests hold it to.
+
 Sensor frames (docs/decisions.md, "PandaSet"): ``poses.json`` is the only pose the data holds (world <-
 lidar, the devkit's "ego" frame), and both sensors' scans are put into that frame: ``inv(pose) @ world``.
 The Pandar64's points lie all around its origin, the PandarGT's in a cone about its +y (the front). The
@@ -21,14 +27,17 @@ the PandarGT 0.1 m above the road and facing backwards, so its frames are not th
 
 from __future__ import annotations
 
+import gzip
+import io
 import json
 import logging
 from pathlib import Path
-from typing import Any, Dict, List, Tuple
+from typing import Any, Callable, Dict, List, Tuple
 
 import numpy as np
 
 from labelprop.datasets.base import Dataset
+from labelprop.datasets.common import transform_columns
 from labelprop.errors import ConfigError, DataError
 from labelprop.labelsets import load_label_set
 from labelprop.registry import register
@@ -143,41 +152,61 @@ class PandaSetDataset(Dataset):
                             f"{max(ids):02d} exists")
         return poses[ids] if ids else poses[:0]
 
-    def _frame(self, path: Path, columns: Tuple[str, ...]) -> Any:
+    def _decode(self, path: Path) -> Any:
+        """The DataFrame of a ``.pkl.gz``: the file inflated in one call, then unpickled from memory."""
+        return self._pd.read_pickle(io.BytesIO(gzip.decompress(path.read_bytes())), compression=None)
+
+    def _frame(self, path: Path, columns: Tuple[str, ...], decode: Callable[[Path], Any]) -> Dict[str, np.ndarray]:
+        """``columns`` of the DataFrame pickled in ``path`` as numpy arrays (views, no copies)."""
         if not path.is_file():
             raise DataError(f"{path}: file is missing")
         try:
-            frame = self._pd.read_pickle(path)
+            frame = decode(path)
         except Exception as err:  # a broken gzip or pickle: name the file, not pandas' internals
             raise DataError(f"{path}: not a readable pickled DataFrame ({type(err).__name__}: {err})") from None
         missing = [c for c in columns if c not in getattr(frame, "columns", ())]
         if missing:
             raise DataError(f"{path}: DataFrame has no column(s) {missing}")
-        return frame
+        return {c: frame[c].to_numpy() for c in columns}
 
     def read(self, sequence: str, frame: int) -> Scan:
+        return self._read(sequence, frame, reference=False)
+
+    def read_reference(self, sequence: str, frame: int) -> Scan:
+        """:meth:`read` the plain way: ``pandas.read_pickle`` on the file, the points through the
+        homogeneous ``inv(pose)``; the same scan up to float rounding (the tests hold the fast path to it)."""
+        return self._read(sequence, frame, reference=True)
+
+    def _read(self, sequence: str, frame: int, reference: bool) -> Scan:
+        decode = self._pd.read_pickle if reference else self._decode
         seq_dir = self.root / sequence
         lidar_path = seq_dir / "lidar" / f"{frame:02d}.pkl.gz"
-        lidar = self._frame(lidar_path, ("x", "y", "z", "i", "t", "d"))
-        n_file = len(lidar)
-        rows = np.flatnonzero(lidar["d"].to_numpy() == self.sensor_id)
-        world = lidar[["x", "y", "z"]].to_numpy(dtype=np.float64)[rows]
-        intensity = lidar["i"].to_numpy(dtype=np.float32)[rows]
-        times = lidar["t"].to_numpy(dtype=np.float64)[rows]
+        lidar = self._frame(lidar_path, ("x", "y", "z", "i", "t", "d"), decode)
+        n_file = len(lidar["d"])
+        rows = np.flatnonzero(lidar["d"] == self.sensor_id)
+        intensity = lidar["i"][rows].astype(np.float32)
+        times = lidar["t"][rows].astype(np.float64)
 
         raw = None
         label_path = seq_dir / "annotations" / "semseg" / f"{frame:02d}.pkl.gz"
         if label_path.exists():
-            classes = self._frame(label_path, ("class",))["class"].to_numpy()
+            classes = self._frame(label_path, ("class",), decode)["class"]
             if len(classes) != n_file:
                 raise DataError(f"{label_path}: {len(classes)} labels but {lidar_path.name} has {n_file} points")
-            raw = classes.astype(np.int64)[rows].astype(np.uint32)  # stored as int64 or str: both parse
+            raw = classes[rows].astype(np.int64).astype(np.uint32)  # stored as int64 or str: both parse
 
         poses = self._sensor_poses(sequence)
         if frame >= len(poses):
             raise DataError(f"{seq_dir / 'lidar' / 'poses.json'}: {len(poses)} poses but frame {frame:02d} exists")
         pose = poses[frame]
-        points = (world - pose[:3, 3]) @ pose[:3, :3]  # inv(pose) applied to row vectors
+        world = [lidar[c][rows].astype(np.float64) for c in "xyz"]
+        if reference:
+            homogeneous = np.stack(world + [np.ones(len(rows))], axis=1)
+            points = (homogeneous @ np.linalg.inv(pose).T)[:, :3].astype(np.float32)
+        else:  # inv(pose) as per-coordinate products written into the float32 scan (no (N, 3) matmul)
+            points = np.empty((len(rows), 3), dtype=np.float32)
+            for axis, column in enumerate(transform_columns(np.linalg.inv(pose), *world)):
+                points[:, axis] = column
 
         finite = np.isfinite(points).all(axis=1)
         if not finite.all():

@@ -81,7 +81,7 @@ def range_image_to_points(image: np.ndarray, rays: np.ndarray) -> Tuple[np.ndarr
     """
     ranges = image[..., 0].reshape(-1)
     pixel = np.flatnonzero(ranges > 0)
-    return rays[pixel] * ranges[pixel, None], pixel
+    return np.take(rays, pixel, axis=0) * ranges[pixel, None], pixel  # take: rows gathered ~4x faster than rays[pixel]
 
 
 def deskew(points: np.ndarray, pixel_pose: np.ndarray, extrinsic: np.ndarray, world_from_vehicle: np.ndarray
@@ -97,21 +97,60 @@ def deskew(points: np.ndarray, pixel_pose: np.ndarray, extrinsic: np.ndarray, wo
 
     Returns:
         ``(N, 3)`` float32 points in the lidar frame at the frame's pose.
+
+    The same transform as :func:`deskew_reference`, as float32 per-coordinate products (three plane
+    rotations, no per-point matrices). World positions reach kilometres, where float32 steps are
+    millimetres, so each point's shift is taken relative to the frame's vehicle position in float64
+    before the float32 arithmetic: what is left is metres to a lidar's 75 m of range, where float32
+    rounds to a few micrometres per operation.
     """
-    angles = np.ascontiguousarray(np.asarray(pixel_pose[:, :3], dtype=np.float32).T)  # float32 trig: ~1e-7 rad
-    shift = np.ascontiguousarray(np.asarray(pixel_pose[:, 3:], dtype=np.float64).T)
-    cols = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
-    x, y, z = transform_columns(extrinsic, cols[0], cols[1], cols[2])
-    # Rz(yaw) Ry(pitch) Rx(roll) applied as three plane rotations (no per-point matrices)
-    cr, sr = np.cos(angles[0]), np.sin(angles[0])
-    y, z = cr * y - sr * z, sr * y + cr * z
-    cp, sp = np.cos(angles[1]), np.sin(angles[1])
-    x, z = cp * x + sp * z, cp * z - sp * x
-    cy, sy = np.cos(angles[2]), np.sin(angles[2])
-    x, y = cy * x - sy * y, sy * x + cy * y
-    back = np.linalg.inv(world_from_vehicle @ extrinsic)
-    out = transform_columns(back, x + shift[0], y + shift[1], z + shift[2])
-    return np.stack(out, axis=1).astype(np.float32)
+    f32 = np.float32
+    cols = np.ascontiguousarray(np.asarray(points).T, dtype=f32)
+    x, y, z = transform_columns(extrinsic, cols[0], cols[1], cols[2], dtype=f32)
+    roll, pitch, yaw = np.ascontiguousarray(np.asarray(pixel_pose)[:, :3].T, dtype=f32)
+    y, z = _rotate_plane(y, z, roll)  # Rx(roll), then Ry(pitch) (z towards x), then Rz(yaw)
+    z, x = _rotate_plane(z, x, pitch)
+    x, y = _rotate_plane(x, y, yaw)
+    origin = world_from_vehicle[:3, 3]
+    for column, k in ((x, 0), (y, 1), (z, 2)):
+        column += (np.asarray(pixel_pose[:, 3 + k], dtype=np.float64) - origin[k]).astype(f32)
+    rotation_only = world_from_vehicle.copy()
+    rotation_only[:3, 3] = 0.0  # its translation went into the shifts
+    back = np.linalg.inv(rotation_only @ extrinsic)
+    out = np.empty((len(cols[0]), 3), dtype=f32)
+    for axis, column in enumerate(transform_columns(back, x, y, z, dtype=f32)):
+        out[:, axis] = column
+    return out
+
+
+def _rotate_plane(a: np.ndarray, b: np.ndarray, angle: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """``(cos a - sin b, sin a + cos b)`` per element: the rotation by ``angle`` of the (a, b) plane."""
+    cos, sin = np.cos(angle), np.sin(angle)
+    new_a = cos * a
+    new_a -= sin * b
+    new_b = sin * a
+    new_b += cos * b
+    return new_a, new_b
+
+
+def deskew_reference(points: np.ndarray, pixel_pose: np.ndarray, extrinsic: np.ndarray,
+                     world_from_vehicle: np.ndarray) -> np.ndarray:
+    """:func:`deskew` the plain way, in float64: each point's ``world <- vehicle`` as a 4 x 4 matrix,
+    then ``inv(world_from_vehicle @ extrinsic) @ pose_i @ extrinsic @ p``; ``(N, 3)`` float32."""
+    roll, pitch, yaw = np.asarray(pixel_pose[:, :3], dtype=np.float64).T
+    n = len(roll)
+    one, zero = np.ones(n), np.zeros(n)
+    c, s = np.cos, np.sin
+    rx = np.stack([one, zero, zero, zero, c(roll), -s(roll), zero, s(roll), c(roll)], 1).reshape(n, 3, 3)
+    ry = np.stack([c(pitch), zero, s(pitch), zero, one, zero, -s(pitch), zero, c(pitch)], 1).reshape(n, 3, 3)
+    rz = np.stack([c(yaw), -s(yaw), zero, s(yaw), c(yaw), zero, zero, zero, one], 1).reshape(n, 3, 3)
+    pose = np.zeros((n, 4, 4))
+    pose[:, :3, :3] = rz @ ry @ rx
+    pose[:, :3, 3] = pixel_pose[:, 3:]
+    pose[:, 3, 3] = 1.0
+    chain = np.linalg.inv(world_from_vehicle @ extrinsic) @ pose @ extrinsic  # (N, 4, 4): lidar(frame) <- lidar(t_i)
+    homogeneous = np.c_[np.asarray(points, dtype=np.float64), one]
+    return np.einsum("nij,nj->ni", chain, homogeneous)[:, :3].astype(np.float32)
 
 
 @register("dataset", "waymo")
@@ -311,7 +350,7 @@ class WaymoDataset(Dataset):
                     raise DataError(f"{self._path('lidar_pose', sequence)}: pose image {list(pixel_pose.shape[:2])} "
                                     f"at {time} us does not match the range image {list(image.shape[:2])}")
                 world_from_vehicle = poses[frame] @ np.linalg.inv(extrinsic)
-                pts = deskew(pts, pixel_pose.reshape(-1, 6)[pixel], extrinsic, world_from_vehicle)
+                pts = deskew(pts, np.take(pixel_pose.reshape(-1, 6), pixel, axis=0), extrinsic, world_from_vehicle)
             parts.append(pts)
             intensity.append(image.reshape(-1, image.shape[2])[pixel, 1])
             ring.append(pixel // image.shape[1])
@@ -322,7 +361,7 @@ class WaymoDataset(Dataset):
                 raise DataError(f"{self._path('lidar_segmentation', sequence)}: label image {list(seg.shape[:2])} at "
                                 f"{time} us does not match the range image {list(image.shape[:2])}")
             else:
-                flat = seg.reshape(-1, 2)[pixel]
+                flat = np.take(seg.reshape(-1, 2), pixel, axis=0)
                 raw.append(flat[:, 1].astype(np.uint32) | (flat[:, 0].astype(np.uint32) << 16))
         raw_labels = np.concatenate(raw) if labelled else None
         return Scan(
