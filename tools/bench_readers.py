@@ -216,14 +216,17 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
             source = kwargs.pop("source")
             dataset = registry.get("dataset", name).cls(**kwargs)
             results[label] = dict(time_reader(dataset, args.repeats), source=source)
-    log.info("load average before the runs: %s", " ".join(f"{x:.1f}" for x in load))
+    load_after = os.getloadavg()
+    log.info("load average before the runs: %s, after: %s", " ".join(f"{x:.1f}" for x in load),
+             " ".join(f"{x:.1f}" for x in load_after))
     log.info("| reader | scans/s | ms/scan (fastest pass) | ms/scan (median pass) | points/scan | files |")
     log.info("|---|---|---|---|---|---|")
     for name, r in results.items():
         log.info("| `%s` | %.1f | %.1f | %.1f | %s | %s |", name, r["scans_per_s"], r["ms_per_scan"],
                  r["ms_per_scan_median"], f"{r['points_per_scan']:,.0f}", r["source"])
     if args.out is not None:
-        args.out.write_text(json.dumps({"load_average": load, "readers": results}, indent=2))
+        args.out.write_text(json.dumps({"load_average": load, "load_average_after": load_after, "readers": results},
+                                         indent=2))
     return results
 
 

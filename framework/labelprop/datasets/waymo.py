@@ -69,19 +69,24 @@ def pixel_rays(height: int, width: int, inclination: np.ndarray, extrinsic: np.n
     return rays.reshape(-1, 3)
 
 
-def range_image_to_points(image: np.ndarray, rays: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Lidar-frame points of a range image.
+def range_images_to_points(images: Sequence[np.ndarray], rays: np.ndarray
+                           ) -> Tuple[np.ndarray, List[np.ndarray]]:
+    """Lidar-frame points of one lidar's range images (its returns), concatenated in the given order.
 
     Args:
-        image: ``(H, W, C)`` float32, channel 0 the range (m); pixels with range <= 0 hold no return.
+        images: ``(H, W, C)`` float32 images of one shape, channel 0 the range (m); pixels with
+            range <= 0 hold no return.
         rays: ``(H * W, 3)`` float32 from :func:`pixel_rays`.
 
     Returns:
-        ``(N, 3)`` float32 points and ``(N,)`` int64 flat pixel index (row major) of each, in that order.
+        ``(N, 3)`` float32 points, and per image the ``(N_r,)`` int64 flat pixel index (row major) of
+        its points, in the points' order (``sum N_r = N``).
     """
-    ranges = image[..., 0].reshape(-1)
-    pixel = np.flatnonzero(ranges > 0)
-    return np.take(rays, pixel, axis=0) * ranges[pixel, None], pixel  # take: rows gathered ~4x faster than rays[pixel]
+    ranges = [image[..., 0].reshape(-1) for image in images]
+    pixels = [np.flatnonzero(r > 0) for r in ranges]
+    valid = np.concatenate([r[p] for r, p in zip(ranges, pixels)])
+    # one gather over every return (np.take: rows gathered ~4x faster than rays[pixel])
+    return np.take(rays, np.concatenate(pixels), axis=0) * valid[:, None], pixels
 
 
 def deskew(points: np.ndarray, pixel_pose: np.ndarray, extrinsic: np.ndarray, world_from_vehicle: np.ndarray
@@ -333,40 +338,43 @@ class WaymoDataset(Dataset):
         if self.deskew and self.laser == "TOP" and poses is not None and self._path("lidar_pose", sequence).is_file():
             # TOP only, return 1 only: the second return was measured at the same instants
             pixel_pose = self._image("lidar_pose", PIXEL_POSE, 1, sequence, time, 6, np.float32, returns=[1])
-        parts, intensity, ring, raw = [], [], [], []
-        labelled = has_seg
+        images = []
         for ret in self.returns:
             image = self._image("lidar", LIDAR, ret, sequence, time, 4, np.float32)
             if image is None:
                 raise DataError(f"{self._path('lidar', sequence)}: no range image for laser {self.laser} at {time} us")
-            height, width = image.shape[:2]
-            rays = self._rays.get((sequence, height, width))
-            if rays is None:
-                incl = beam_inclinations(height, values, low, high)
-                rays = self._rays[(sequence, height, width)] = pixel_rays(height, width, incl, extrinsic)
-            pts, pixel = range_image_to_points(image, rays)
-            if pixel_pose is not None:
-                if pixel_pose.shape[:2] != image.shape[:2]:
-                    raise DataError(f"{self._path('lidar_pose', sequence)}: pose image {list(pixel_pose.shape[:2])} "
-                                    f"at {time} us does not match the range image {list(image.shape[:2])}")
-                world_from_vehicle = poses[frame] @ np.linalg.inv(extrinsic)
-                pts = deskew(pts, np.take(pixel_pose.reshape(-1, 6), pixel, axis=0), extrinsic, world_from_vehicle)
-            parts.append(pts)
-            intensity.append(image.reshape(-1, image.shape[2])[pixel, 1])
-            ring.append(pixel // image.shape[1])
-            seg = self._image("lidar_segmentation", SEG, ret, sequence, time, 2, np.int32) if has_seg else None
-            if seg is None:
-                labelled = False
-            elif seg.shape[:2] != image.shape[:2]:
-                raise DataError(f"{self._path('lidar_segmentation', sequence)}: label image {list(seg.shape[:2])} at "
-                                f"{time} us does not match the range image {list(image.shape[:2])}")
-            else:
-                flat = np.take(seg.reshape(-1, 2), pixel, axis=0)
-                raw.append(flat[:, 1].astype(np.uint32) | (flat[:, 0].astype(np.uint32) << 16))
-        raw_labels = np.concatenate(raw) if labelled else None
+            if images and image.shape != images[0].shape:
+                raise DataError(f"{self._path('lidar', sequence)}: return {ret} at {time} us is {list(image.shape)}, "
+                                f"return {self.returns[0]} {list(images[0].shape)}")
+            images.append(image)
+        height, width = images[0].shape[:2]
+        rays = self._rays.get((sequence, height, width))
+        if rays is None:
+            incl = beam_inclinations(height, values, low, high)
+            rays = self._rays[(sequence, height, width)] = pixel_rays(height, width, incl, extrinsic)
+        points, pixels = range_images_to_points(images, rays)
+        pixel = np.concatenate(pixels)  # every return's points, return by return
+        if pixel_pose is not None:
+            if pixel_pose.shape[:2] != (height, width):
+                raise DataError(f"{self._path('lidar_pose', sequence)}: pose image {list(pixel_pose.shape[:2])} "
+                                f"at {time} us does not match the range image {[height, width]}")
+            world_from_vehicle = poses[frame] @ np.linalg.inv(extrinsic)
+            points = deskew(points, np.take(pixel_pose.reshape(-1, 6), pixel, axis=0), extrinsic, world_from_vehicle)
+        intensity = np.concatenate([image[..., 1].reshape(-1)[p] for image, p in zip(images, pixels)])
+        raw_labels = None
+        if has_seg:
+            segs = [self._image("lidar_segmentation", SEG, ret, sequence, time, 2, np.int32) for ret in self.returns]
+            for seg in segs:
+                if seg is not None and seg.shape[:2] != (height, width):
+                    raise DataError(f"{self._path('lidar_segmentation', sequence)}: label image "
+                                    f"{list(seg.shape[:2])} at {time} us does not match the range image "
+                                    f"{[height, width]}")
+            if all(seg is not None for seg in segs):
+                flat = np.concatenate([np.take(seg.reshape(-1, 2), p, axis=0) for seg, p in zip(segs, pixels)])
+                raw_labels = flat[:, 1].astype(np.uint32) | (flat[:, 0].astype(np.uint32) << 16)
         return Scan(
-            points=np.concatenate(parts), intensity=np.concatenate(intensity).astype(np.float32),
+            points=points, intensity=intensity.astype(np.float32, copy=False),
             labels=None if raw_labels is None else self.label_set.to_train(raw_labels & 0xFFFF),
             pose=None if poses is None else poses[frame].copy(), sequence=sequence, frame=frame,
-            raw_labels=raw_labels, ring=np.concatenate(ring),
+            raw_labels=raw_labels, ring=pixel // width,
         )
