@@ -13,10 +13,10 @@ Reading the pickles needs pandas (``pip install 'labelprop[pandaset]'``). Unpick
 file: read only PandaSet files you trust.
 
 Speed (docs/decisions.md, "Readers"): a frame's cost is the inflate of its ~8 MB of pickled arrays.
-:meth:`PandaSetDataset.read` inflates the whole file in one call and unpickles from memory (pandas'
-own ``read_pickle`` streams the gzip in small chunks, which costs about as much again), and puts the
-points into the sensor frame with per-coordinate products; :meth:`PandaSetDataset.read_reference` is
-the plain path (``pandas.read_pickle`` on the file, a homogeneous matrix product) the tests hold it to.
+:meth:`PandaSetDataset.read` inflates the whole file in one call and unpickles from memory, takes the
+columns as views and puts the points into the sensor frame with per-coordinate products (no BLAS);
+:meth:`PandaSetDataset.read_reference` is the plain path (``pandas.read_pickle`` on the file, a
+homogeneous matrix product) the tests hold it to.
 
 Sensor frames (docs/decisions.md, "PandaSet"): ``poses.json`` is the only pose the data holds (world <-
 lidar, the devkit's "ego" frame), and both sensors' scans are put into that frame: ``inv(pose) @ world``.
