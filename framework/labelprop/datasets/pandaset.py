@@ -185,7 +185,7 @@ class PandaSetDataset(Dataset):
         n_file = len(lidar["d"])
         rows = np.flatnonzero(lidar["d"] == self.sensor_id)
         intensity = lidar["i"][rows].astype(np.float32)
-        times = lidar["t"][rows].astype(np.float64)
+        times = lidar["t"][rows].astype(np.float64, copy=False)
 
         raw = None
         label_path = seq_dir / "annotations" / "semseg" / f"{frame:02d}.pkl.gz"
@@ -193,13 +193,13 @@ class PandaSetDataset(Dataset):
             classes = self._frame(label_path, ("class",), decode)["class"]
             if len(classes) != n_file:
                 raise DataError(f"{label_path}: {len(classes)} labels but {lidar_path.name} has {n_file} points")
-            raw = classes[rows].astype(np.int64).astype(np.uint32)  # stored as int64 or str: both parse
+            raw = classes[rows].astype(np.int64, copy=False).astype(np.uint32)  # stored as int64 or str: both parse
 
         poses = self._sensor_poses(sequence)
         if frame >= len(poses):
             raise DataError(f"{seq_dir / 'lidar' / 'poses.json'}: {len(poses)} poses but frame {frame:02d} exists")
         pose = poses[frame]
-        world = [lidar[c][rows].astype(np.float64) for c in "xyz"]
+        world = [lidar[c][rows].astype(np.float64, copy=False) for c in "xyz"]
         if reference:
             homogeneous = np.stack(world + [np.ones(len(rows))], axis=1)
             points = (homogeneous @ np.linalg.inv(pose).T)[:, :3].astype(np.float32)
