@@ -172,6 +172,33 @@ def test_written_frame_round_trip(tmp_path):
     np.testing.assert_array_equal(scan.raw_labels, 7)
 
 
+def test_gzip_members_split_inside_the_pickle_still_read(tmp_path):
+    """The fast inflate reads a file's first gzip member: a pickle cut across two members (a file
+    concatenated by hand) falls back to the whole-file decode and reads the same frame; so does a
+    file with a second member after a complete pickle (which no unpickler reads)."""
+    from labelprop.datasets.pandaset import inflate_first_member
+    from labelprop.errors import DataError
+
+    root = _write_sequence(tmp_path / "ps")
+    path = root / "002" / "lidar" / "00.pkl.gz"
+    before = _dataset(root, "pandar64").read("002", 0)
+    data = gzip.decompress(path.read_bytes())
+    assert inflate_first_member(path.read_bytes()) == data
+    half = len(data) // 2
+    split, trailing = gzip.compress(data[:half]) + gzip.compress(data[half:]), gzip.compress(data) + gzip.compress(b"x")
+    for written in (split, trailing):
+        path.write_bytes(written)
+        after = _dataset(root, "pandar64").read("002", 0)
+        np.testing.assert_array_equal(after.points, before.points)
+        np.testing.assert_array_equal(after.raw_labels, before.raw_labels)
+    # a corrupt trailer (size or CRC) is refused, never read short
+    good = gzip.compress(data)
+    for bad in (good[:-4] + (2**31).to_bytes(4, "little"), good[:-8] + b"\0\0\0\0" + good[-4:]):
+        path.write_bytes(bad)
+        with pytest.raises(DataError, match=r"00\.pkl\.gz: not a readable pickled DataFrame"):
+            _dataset(root, "pandar64").read("002", 0)
+
+
 def test_unknown_sensor(tmp_path):
     from labelprop.errors import ConfigError
 

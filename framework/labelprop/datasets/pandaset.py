@@ -31,6 +31,7 @@ import gzip
 import io
 import json
 import logging
+import zlib
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Tuple
 
@@ -59,6 +60,20 @@ def pose_matrix(quaternions: np.ndarray, positions: np.ndarray) -> np.ndarray:
     out[:, 2] = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y), positions[:, 2]], 1)
     out[:, 3, 3] = 1.0
     return out
+
+
+def inflate_first_member(data: bytes) -> bytes:
+    """The first member of the gzip file ``data``, inflated (CRC checked) into one buffer of the size
+    the file's trailer states.
+
+    A PandaSet file is one member, whose trailer is the file's last 8 bytes; sizing the output from
+    it spares ``gzip.decompress`` its growing output blocks and their final join (a copy of the ~8 MB).
+    The size is only a hint (a multi-member file's trailer is its last member's; a corrupt one is
+    capped), and only the first member is read: for a pickle that is everything an unpickler reads
+    whenever the pickle ends in it, and a pickle cut short by the member's end fails to unpickle.
+    """
+    hint = int.from_bytes(data[-4:], "little") if len(data) >= 18 else 0  # 18: header + trailer
+    return zlib.decompress(data, 31, max(1, min(hint, 64 * len(data))))
 
 
 def _pandas() -> Any:
@@ -154,7 +169,11 @@ class PandaSetDataset(Dataset):
 
     def _decode(self, path: Path) -> Any:
         """The DataFrame of a ``.pkl.gz``: the file inflated in one call, then unpickled from memory."""
-        return self._pd.read_pickle(io.BytesIO(gzip.decompress(path.read_bytes())), compression=None)
+        data = path.read_bytes()
+        try:
+            return self._pd.read_pickle(io.BytesIO(inflate_first_member(data)), compression=None)
+        except Exception:  # a pickle spanning gzip members, or a broken file: the whole-file decode decides
+            return self._pd.read_pickle(io.BytesIO(gzip.decompress(data)), compression=None)
 
     def _frame(self, path: Path, columns: Tuple[str, ...], decode: Callable[[Path], Any]) -> Dict[str, np.ndarray]:
         """``columns`` of the DataFrame pickled in ``path`` as numpy arrays (views, no copies)."""
