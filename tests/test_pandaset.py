@@ -91,6 +91,41 @@ def test_real_poses_exposed_for_odometry(real_pandaset):
     assert (steps < 3.0).all()  # 10 Hz: under 30 m/s
 
 
+@pytest.mark.parametrize("sensor", ["pandar64", "pandar_gt"])
+def test_real_fast_read_matches_the_reference_path(real_pandaset, sensor):
+    """The one-call inflate and per-coordinate transform give the scan of the plain path
+    (``pandas.read_pickle`` on the file, homogeneous ``inv(pose)``): the same rows in the same order,
+    the same labels, intensities and times; points within 0.1 mm (both are float64 to ~1e-13 m, then
+    rounded to float32, whose step at PandaSet's 300 m reach is 3e-5 m)."""
+    ds = _dataset(real_pandaset, sensor)
+    for frame in (0, 13, 26, 39):
+        fast, ref = ds.read("002", frame), ds.read_reference("002", frame)
+        for name in ("file_index", "raw_labels", "labels", "intensity", "timestamps"):
+            np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
+        np.testing.assert_allclose(fast.points, ref.points, rtol=0, atol=1e-4)
+        np.testing.assert_array_equal(fast.pose, ref.pose)
+        assert fast.file_points == ref.file_points and len(fast) == len(ref)
+
+
+def test_reference_path_is_the_devkit_reading(real_pandaset):
+    """The reference itself, against the data read independently: frame 7's Pandar64 rows of the
+    DataFrame, through the inverse of ``poses.json``'s entry 7 as a rotation and a translation."""
+    ds = _dataset(real_pandaset, "pandar64")
+    scan = ds.read_reference("002", 7)
+    lidar = pd.read_pickle(real_pandaset / "002" / "lidar" / "07.pkl.gz")
+    mine = lidar[lidar["d"] == 0]
+    entry = json.loads((real_pandaset / "002" / "lidar" / "poses.json").read_text())[7]
+    from scipy.spatial.transform import Rotation
+
+    q = entry["heading"]
+    rot = Rotation.from_quat([q["x"], q["y"], q["z"], q["w"]]).as_matrix()
+    t = np.array([entry["position"][k] for k in "xyz"])
+    expected = (mine[["x", "y", "z"]].to_numpy() - t) @ rot  # rot.T applied to row vectors
+    np.testing.assert_allclose(scan.points, expected, rtol=0, atol=1e-4)
+    np.testing.assert_array_equal(scan.file_index, np.flatnonzero(lidar["d"].to_numpy() == 0))
+    np.testing.assert_array_equal(scan.intensity, mine["i"].to_numpy().astype(np.float32))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sensor", ["pandar64", "pandar_gt"])
 def test_real_ground_truth_propagation_end_to_end(real_pandaset, sensor, tmp_path):
@@ -135,6 +170,33 @@ def test_written_frame_round_trip(tmp_path):
     frame = pd.read_pickle(root / "002" / "lidar" / "00.pkl.gz")
     np.testing.assert_allclose(scan.points, frame[["x", "y", "z"]].to_numpy()[:50], atol=1e-5)  # identity pose
     np.testing.assert_array_equal(scan.raw_labels, 7)
+
+
+def test_gzip_members_split_inside_the_pickle_still_read(tmp_path):
+    """The fast inflate reads a file's first gzip member: a pickle cut across two members (a file
+    concatenated by hand) falls back to the whole-file decode and reads the same frame; so does a
+    file with a second member after a complete pickle (which no unpickler reads)."""
+    from labelprop.datasets.pandaset import inflate_first_member
+    from labelprop.errors import DataError
+
+    root = _write_sequence(tmp_path / "ps")
+    path = root / "002" / "lidar" / "00.pkl.gz"
+    before = _dataset(root, "pandar64").read("002", 0)
+    data = gzip.decompress(path.read_bytes())
+    assert inflate_first_member(path.read_bytes()) == data
+    half = len(data) // 2
+    split, trailing = gzip.compress(data[:half]) + gzip.compress(data[half:]), gzip.compress(data) + gzip.compress(b"x")
+    for written in (split, trailing):
+        path.write_bytes(written)
+        after = _dataset(root, "pandar64").read("002", 0)
+        np.testing.assert_array_equal(after.points, before.points)
+        np.testing.assert_array_equal(after.raw_labels, before.raw_labels)
+    # a corrupt trailer (size or CRC) is refused, never read short
+    good = gzip.compress(data)
+    for bad in (good[:-4] + (2**31).to_bytes(4, "little"), good[:-8] + b"\0\0\0\0" + good[-4:]):
+        path.write_bytes(bad)
+        with pytest.raises(DataError, match=r"00\.pkl\.gz: not a readable pickled DataFrame"):
+            _dataset(root, "pandar64").read("002", 0)
 
 
 def test_unknown_sensor(tmp_path):
