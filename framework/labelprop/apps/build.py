@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Any, Dict, Optional, Tuple
 
 from omegaconf import DictConfig
@@ -11,9 +12,51 @@ from labelprop.pipeline import STAGES_USED, Pipeline
 from labelprop.registry import build
 from labelprop.stages import BASES, RunContext
 
+log = logging.getLogger(__name__)
+
 
 def build_dataset(cfg: DictConfig) -> Any:
-    return build(cfg.dataset)
+    """The dataset reader; it reads its labels in the segmenter checkpoint's label set when
+    :func:`checkpoint_label_set` says so."""
+    adopted = checkpoint_label_set(cfg)
+    return build(cfg.dataset) if adopted is None else build(cfg.dataset, label_set=adopted)
+
+
+def checkpoint_label_set(cfg: DictConfig) -> Optional[str]:
+    """The label set of ``segmenter.checkpoint`` when the dataset should read its labels in it, else None.
+
+    A checkpoint carries the label set it was trained in. When that set differs from
+    ``dataset.label_set`` but maps the same raw ids (e.g. a model trained in ``pandaset-sk-ps``, the
+    8 SK∩PS classes, run on a PandaSet reader configured with ``pandaset``), the run uses the
+    checkpoint's set, so the shipped name alone selects the classes. Any other mismatch is left to
+    the checkpoint loader, which refuses it; ``evaluation.label_set`` turns this off.
+    """
+    from labelprop.labelsets import load_label_set
+
+    seg, dataset = cfg.get("segmenter"), cfg.get("dataset")
+    if seg is None or dataset is None or not seg.get("checkpoint") or not dataset.get("label_set"):
+        return None
+    if (cfg.get("evaluation") or {}).get("label_set"):
+        return None
+    from labelprop.backbone import NetworkSegmenter
+    from labelprop.checkpoints import read_checkpoint
+
+    segmenter = build(seg)
+    if not isinstance(segmenter, NetworkSegmenter):
+        return None
+    ckpt = read_checkpoint(segmenter.resolve_checkpoint(str(seg.checkpoint)))
+    name, configured = ckpt.get("labelprop", ckpt).get("label_set"), str(dataset.label_set)
+    if not name or name == configured:
+        return None
+    try:
+        theirs, ours = load_label_set(str(name)), load_label_set(configured)
+    except ValueError:
+        return None
+    if theirs.is_cross_dataset or theirs.raw_ids != ours.raw_ids:
+        return None
+    log.info("segmenter.checkpoint=%s was trained in label set %s: the dataset's labels are read in it "
+             "(dataset.label_set=%s maps the same raw ids)", seg.checkpoint, name, configured)
+    return str(name)
 
 
 def build_evaluation(cfg: DictConfig, dataset: Any) -> Tuple[Any, Optional[Any]]:

@@ -16,6 +16,12 @@ Two kinds share one schema (docs/labelsets.md):
   Its ``learning_map`` is the ``target_map``, so :meth:`LabelSet.to_train`
   turns target raw ids into common ids, and :meth:`LabelSet.from_source`
   turns source predictions into common ids.
+
+A native set may also be *derived from a pair* (``from_pair: sk-ps``): its classes, ``dynamic``,
+``static``, colours and ``learning_map`` are the pair's (the learning map is the pair's
+``target_map``), so it reads the pair's target raw ids straight into the common classes. It is how
+a model is trained and scored on one dataset in a pair's coarse classes (``pandaset-sk-ps``:
+PandaSet in the 8 SK∩PS classes). ``raw_ids`` names the native set whose raw ids a set reads.
 """
 
 from __future__ import annotations
@@ -45,6 +51,9 @@ class LabelSet:
         source: for a cross-dataset set, the native set the model was trained in.
         target: for a cross-dataset set, the native set of the evaluated dataset.
         source_map: for a cross-dataset set, source training id -> class id (-1: none).
+        derived_from: for a native set derived from a pair (``from_pair``), that pair's name.
+        reads: the native set whose raw ids ``learning_map`` reads, when not this set itself
+            (a cross-dataset set's ``target``, a derived set's pair's ``target``); see :attr:`raw_ids`.
     """
 
     name: str
@@ -57,6 +66,14 @@ class LabelSet:
     source: Optional[str] = None
     target: Optional[str] = None
     source_map: Dict[int, int] = field(default_factory=dict)
+    derived_from: Optional[str] = None
+    reads: Optional[str] = None
+
+    @property
+    def raw_ids(self) -> str:
+        """Name of the native set whose raw ids this set maps: two sets with the same ``raw_ids`` can
+        read the same dataset's files (``pandaset`` and ``pandaset-sk-ps`` both read PandaSet's)."""
+        return self.reads or self.target or self.name
 
     @property
     def num_classes(self) -> int:
@@ -107,6 +124,7 @@ class LabelSet:
 
 def _parse(data: dict, origin: str) -> LabelSet:
     try:
+        data = _with_pair(data)
         classes: List[str] = list(data["classes"])
         if len(set(classes)) != len(classes):
             raise ValueError(f"'classes' lists a name twice: {classes}")
@@ -166,9 +184,31 @@ def _parse(data: dict, origin: str) -> LabelSet:
         )
         return LabelSet(str(data["name"]), tuple(classes), dynamic, learning_map, write_ids, colors,
                         static=static, source=None if source is None else str(source),
-                        target=None if target is None else str(target), source_map=source_map)
+                        target=None if target is None else str(target), source_map=source_map,
+                        derived_from=data.get("from_pair"), reads=data.get("reads"))
     except (KeyError, ValueError, TypeError) as err:
         raise ValueError(f"label set {origin}: {err}") from None
+
+
+def _with_pair(data: dict) -> dict:
+    """``data`` with the pair's classes, dynamic/static split, colours and target map filled in when it
+    names ``from_pair`` (a native set derived from a cross-dataset set); ``data`` itself otherwise."""
+    pair_name = data.get("from_pair")
+    if pair_name is None:
+        return data
+    clash = sorted({"source", "target", "source_map", "target_map", "learning_map"} & set(data))
+    if clash:
+        raise ValueError(f"a set derived with 'from_pair' takes its classes and raw-id map from the pair; drop {clash}")
+    pair = load_label_set(str(pair_name))
+    if not pair.is_cross_dataset:
+        raise ValueError(f"'from_pair: {pair_name}' must name a cross-dataset set (<source>-<target>)")
+    merged = {"classes": list(pair.classes), "dynamic": list(pair.dynamic), "static": list(pair.static),
+              "colors": {c: [int(v) for v in pair.colors[i]] for i, c in enumerate(pair.classes)}, **data}
+    if merged["classes"] != list(pair.classes):
+        raise ValueError(f"'classes' of a set derived from {pair_name} must be the pair's {list(pair.classes)}")
+    merged["learning_map"] = {k: (None if v < 0 else pair.classes[v]) for k, v in pair.learning_map.items()}
+    merged["reads"] = pair.target
+    return merged
 
 
 def _read_yaml(text: str) -> dict:
