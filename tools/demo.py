@@ -54,7 +54,8 @@ def simulate(root: Path, sensor: str, frames: int) -> Path:
     return root
 
 
-EXTENT = {"solid_state": (-5.0, 55.0, -30.0, 30.0)}  # front-facing: look ahead; others: 40 m around
+EXTENT = {"solid_state": (-5.0, 55.0, -30.0, 30.0),  # front-facing: look ahead; others: 40 m around
+          "pandar_gt": (-35.0, 15.0, 0.0, 60.0)}  # PandaSet's PandarGT looks along +y of the pose frame
 DEFAULT_EXTENT = (-40.0, 40.0, -40.0, 40.0)
 
 
