@@ -6,6 +6,7 @@ The label-set and checkpoint tests run anywhere; the real-data ones read the 40 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -89,3 +90,70 @@ def test_a_checkpoint_trained_in_a_set_of_the_same_raw_ids_sets_the_runs_label_s
     # a model of another dataset's classes is not adopted: the loader refuses it as before
     sk = str(_checkpoint(tmp_path / "sk.pt", "semantickitti"))
     assert checkpoint_label_set(_infer_cfg(sk)) is None
+
+
+# ----------------------------------------------------------------------------- the shipped models on real data
+@pytest.mark.parametrize("name", SHIPPED.values())
+def test_shipped_pandaset_checkpoints_load_by_name_in_their_label_set(name):
+    from labelprop.checkpoints import read_checkpoint
+    from labelprop.registry import Registry
+    from labelprop.stages import RunContext
+
+    seg = Registry.discover().get("segmenter", "kpconv_small").cls(checkpoint=name, device="cpu")
+    meta = read_checkpoint(seg.resolve_checkpoint(name))
+    assert meta["label_set"] == LABEL_SET and meta["extra"]["sensor"] == "pandar64"
+    seg.bind(RunContext(label_set=load_label_set(LABEL_SET)))
+    assert seg.network.num_classes == 8
+
+
+def _constant_miou(labels: np.ndarray, num_classes: int) -> float:
+    """mIoU (%) of the best constant answer: every point gets the most frequent class (IoU n_k / N, others 0)."""
+    counts = np.bincount(labels[labels >= 0], minlength=num_classes)
+    return 100.0 * counts.max() / counts.sum() / int((counts > 0).sum())
+
+
+@pytest.mark.parametrize("sensor", ["pandar64", "pandar_gt"])
+def test_the_single_scan_model_beats_the_constant_answer_on_validation_frames(real_pandaset, sensor):
+    """The single-scan model on two whole validation scans (frames 32 and 38) of each sensor.
+
+    Floor: the best constant answer (the majority class everywhere), which is above uniform chance
+    (1/8 of the points right). Margin: 10 mIoU points. The frames hold ~100k (P64) and ~60k (PFF)
+    labelled points each, so the mIoU moves by far less than that between library builds; a model
+    that learnt the street from P64 scores well above it on both sensors (docs/results.md), and
+    one that answers a single class, or is loaded into the wrong classes, does not.
+    """
+    from labelprop.datasets.pandaset import PandaSetDataset
+    from labelprop.metrics import ConfusionMatrix
+    from labelprop.registry import Registry
+    from labelprop.stages import RunContext
+    from labelprop.types import PointSetBatch
+
+    label_set = load_label_set(LABEL_SET)
+    dataset = PandaSetDataset(root=str(real_pandaset), sequences=["002"], sensor=sensor, label_set=LABEL_SET)
+    seg = Registry.discover().get("segmenter", "kpconv_small").cls(checkpoint=SHIPPED["single_scan"], device="cpu")
+    seg.bind(RunContext(label_set=label_set))
+    confusion, labels_seen = ConfusionMatrix(label_set.num_classes), []
+    for frame in (32, 38):
+        scan = dataset.read("002", frame)
+        scores = seg.segment(PointSetBatch(points=scan.points, lengths=np.array([len(scan)]))).scores
+        assert scores.shape == (len(scan), 8) and np.allclose(scores.sum(axis=1), 1.0, atol=1e-4)
+        confusion.update(scan.labels, scores.argmax(axis=1))
+        labels_seen.append(scan.labels)
+    miou = 100.0 * confusion.miou()
+    floor = _constant_miou(np.concatenate(labels_seen), label_set.num_classes)
+    assert miou > floor + 10.0, (miou, floor)
+
+
+def test_the_issues_command_labels_a_real_pandar_gt_frame_with_the_cluster_model(real_pandaset, tmp_path):
+    """The issue's command as written (one frame, to keep it short): the checkpoint's label set is taken."""
+    out = tmp_path / "run"
+    proc = run_cli(["labelprop-infer", "dataset=pandaset", f"dataset.root={real_pandaset}", 'dataset.sequences=["002"]',
+                    "dataset.sensor=pandar_gt", "segmenter=kpconv_small", "segmenter.checkpoint=pandaset_p64",
+                    "dataset.first_frame=30", "dataset.num_frames=1", "segmenter.device=cpu", "progress=false",
+                    f"hydra.run.dir={out}"])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["label_set"] == LABEL_SET and metrics["frames"] == 1
+    assert metrics["no_prediction_points"] == 0 and metrics["miou"] is not None
+    predictions = sorted((out / "sequences" / "002" / "predictions").glob("*.label"))
+    assert len(predictions) == 1
