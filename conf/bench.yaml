@@ -23,7 +23,7 @@ options:
     num_scans: 20        # N_s; the first num_scans frames are warm-up (the window fills)
     warmup: null         # frames left out of the timings (null: num_scans)
     segmenter: kpconv_small
-    checkpoints: {labelprop: demo, single_scan: demo_single_scan, pseudo_dense: demo_pseudo_dense}  # per method; "" = none (srunet_small ships demo_single_scan only)
+    checkpoints: {labelprop: demo, single_scan: demo_single_scan, pseudo_dense: demo_pseudo_dense}  # per method; "" = none (srunet_small ships demo and demo_single_scan, no pseudo-dense model)
     methods: [labelprop, single_scan, pseudo_dense]
     odometry: [poses, kiss_icp]   # timed apart on the same scans
     device: cpu

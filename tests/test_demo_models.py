@@ -9,7 +9,7 @@ from labelprop.stages import RunContext
 from labelprop.types import PointSetBatch
 
 SHIPPED = [("kpconv_small", "demo"), ("kpconv_small", "demo_single_scan"), ("kpconv_small", "demo_pseudo_dense"),
-           ("srunet_small", "demo_single_scan")]
+           ("srunet_small", "demo"), ("srunet_small", "demo_single_scan")]
 
 
 @pytest.mark.parametrize("backbone,name", SHIPPED)

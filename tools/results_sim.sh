@@ -19,6 +19,12 @@ tg=(target=sk,sk32,pff,ns 'report.columns=[sk,sk32,pff,ns]')
 infer sk_labelprop experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=labelprop segmenter=kpconv_small segmenter.checkpoint=demo segmenter.device=cpu
 infer sk_single_scan experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=single_scan segmenter=kpconv_small segmenter.checkpoint=demo_single_scan segmenter.device=cpu
 infer sk_pseudo_dense experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=pseudo_dense segmenter=kpconv_small segmenter.checkpoint=demo_pseudo_dense segmenter.device=cpu
+infer sk_single_scan_srunet experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=single_scan segmenter=srunet_small segmenter.checkpoint=demo_single_scan segmenter.device=cpu
+infer sk_labelprop_srunet experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=labelprop segmenter=srunet_small segmenter.checkpoint=demo segmenter.device=cpu
+# The backbone of 3DLabelProp (Table 16): each backbone's cluster model on the same targets
+bb=(experiment=backbones target=sk,sk32,pff,ns 'report.columns=[sk,sk32,pff,ns]' dataset.frames=4 segmenter.device=cpu)
+infer backbones_kpconv "${bb[@]}" segmenter=kpconv_small segmenter.checkpoint=demo
+infer backbones_srunet "${bb[@]}" segmenter=srunet_small segmenter.checkpoint=demo
 # Geometric ablations of 3DLabelProp (Table 15) with the oracle segmenter (propagation alone) on sk:
 # d_p on 12 frames, N_s on 24; K_c with the cluster model `demo` (K_c decides the network's point sets, which
 # the oracle ignores), 4 frames
@@ -30,5 +36,6 @@ infer ablation_kc experiment=ablation_kc source=sk target=sk 'report.columns=[sk
 # SLAM perturbation (Table 4): 3DLabelProp with the oracle segmenter, exact vs perturbed poses, 12 frames
 infer slam experiment=slam_perturbation pipeline=labelprop segmenter=ground_truth dataset.frames=12 \
   target=sk,ns 'report.columns=[sk,ns]'
-for dir in sk_labelprop sk_single_scan sk_pseudo_dense ablation_dp ablation_ns ablation_kc slam; do [ -f "$out/$dir/done" ] || exit 0; done
-nice -n 10 "$bin/labelprop-report" "$out"/sk_* "$out"/ablation_* "$out"/slam out="$out/report"
+for dir in sk_labelprop sk_single_scan sk_pseudo_dense sk_single_scan_srunet sk_labelprop_srunet backbones_kpconv \
+    backbones_srunet ablation_dp ablation_ns ablation_kc slam; do [ -f "$out/$dir/done" ] || exit 0; done
+nice -n 10 "$bin/labelprop-report" "$out"/sk_* "$out"/backbones_* "$out"/ablation_* "$out"/slam out="$out/report"
