@@ -243,7 +243,7 @@ def train(cfg: Any, registry: Any = None, out_dir: Optional[Path] = None) -> Dic
     seconds = time.perf_counter() - t0
     if dm.train_store is None and options.cache:  # ddp_spawn: this process did not set up the data
         dm.setup("fit")
-    weights = module.class_weights if module.class_weights is not None else None
+    weights = module.class_weights
     if weights is None and dm.train_store is not None and loss.class_weights == "frequency":
         weights = torch.as_tensor(loss.weights_for(dm.class_frequencies()))
 
