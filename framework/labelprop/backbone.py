@@ -23,7 +23,7 @@ import abc
 import importlib.resources
 import time
 from pathlib import Path
-from typing import Any, ClassVar, Dict, List, Optional
+from typing import Any, ClassVar, Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -91,6 +91,10 @@ class NetworkSegmenter(Segmenter):
     """Package whose ``checkpoints/*.pt`` are the shipped checkpoints (e.g. ``labelprop_kpconv``)."""
     checkpoint_label: ClassVar[str] = "segmenter"
     """How error messages name the backbone."""
+    geometry_keys: ClassVar[Tuple[str, ...]] = ()
+    """Attributes that fix the network's input geometry (grid sizes, radii): weights trained with one
+    value are meaningless with another although every tensor shape fits, so checkpoints record them
+    and loading checks them (:mod:`labelprop.checkpoints`)."""
     step_seconds: Dict[str, float]
     """Seconds of each step of the last :meth:`segment` call (empty before the first)."""
 
@@ -159,6 +163,10 @@ class NetworkSegmenter(Segmenter):
 
                 load_segmenter_weights(self, self.resolve_checkpoint(self.checkpoint))
             self.network.to(self.device)
+
+    def geometry(self) -> Dict[str, float]:
+        """The :attr:`geometry_keys` values, as a checkpoint records them."""
+        return {key: float(getattr(self, key)) for key in self.geometry_keys}
 
     @property
     def in_channels(self) -> int:

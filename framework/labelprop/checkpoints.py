@@ -5,7 +5,7 @@ which unpickles tensors and plain containers only. A file saved by
 ``labelprop-train`` is a dict::
 
     {"format": "labelprop-segmenter/1", "backbone": "kpconv", "num_classes": 19,
-     "label_set": "semantickitti", "features": "occupancy",
+     "label_set": "semantickitti", "features": "occupancy", "geometry": {"first_subsampling_dl": 0.06, ...},
      "hparams": {...}, "state_dict": {...}}
 
 Lightning ``.ckpt`` files (``state_dict`` under ``network.`` prefixes plus
@@ -14,6 +14,7 @@ Lightning ``.ckpt`` files (``state_dict`` under ``network.`` prefixes plus
 
 from __future__ import annotations
 
+import math
 import pickle
 from pathlib import Path
 from typing import Any, Dict
@@ -37,6 +38,7 @@ def segmenter_metadata(segmenter: Any) -> Dict[str, Any]:
         "num_classes": ctx.label_set.num_classes if ctx else None,
         "label_set": ctx.label_set.name if ctx else None,
         "features": getattr(segmenter, "features", None),
+        "geometry": segmenter.geometry() if hasattr(segmenter, "geometry") else {},
     }
 
 
@@ -105,6 +107,7 @@ def load_segmenter_weights(segmenter: Any, path: Path) -> Dict[str, Any]:
                 f"checkpoint {path} was made with {key}={got!r} but the config has {key}={expected[key]!r}; "
                 "change the config or pick a matching checkpoint"
             )
+    _check_geometry(path, meta.get("geometry") or {}, expected["geometry"])
     state = ckpt.get("state_dict")
     if state is None:
         raise ConfigError(f"checkpoint {path} holds no state_dict")
@@ -124,6 +127,17 @@ def load_segmenter_weights(segmenter: Any, path: Path) -> Dict[str, Any]:
             f"unexpected {sorted(unexpected)[:5]}; check the backbone's size settings"
         )
     return meta
+
+
+def _check_geometry(path: Path, got: Dict[str, Any], expected: Dict[str, float]) -> None:
+    """A grid size or radius other than the training one fits every tensor yet gives meaningless
+    scores: refuse it. Checkpoints written before the geometry was recorded are not checked."""
+    for key, value in expected.items():
+        if key in got and not math.isclose(float(got[key]), value, rel_tol=1e-6):
+            raise ConfigError(
+                f"checkpoint {path} was trained with segmenter.{key}={float(got[key]):g} but the config has "
+                f"{value:g}; set segmenter.{key}={float(got[key]):g} or pick a checkpoint trained at {value:g}"
+            )
 
 
 def _dropout_allows(meta: Dict[str, Any], got: str, wanted: str) -> bool:

@@ -56,6 +56,7 @@ class KPConvSegmenter(NetworkSegmenter):
 
     checkpoint_package = "labelprop_kpconv"
     checkpoint_label = "KPConv"
+    geometry_keys = ("first_subsampling_dl", "conv_radius", "kp_extent")
 
     def __init__(
         self,
