@@ -90,16 +90,26 @@ class SRUNetSegmenter(NetworkSegmenter):
         init_dim: stem channels.
         stem_kernel: stem kernel size (odd).
         bn_momentum: BatchNorm momentum.
-        features / checkpoint / device / temperature: see :class:`labelprop.backbone.NetworkSegmenter`.
+        merge_sets: at inference (:meth:`segment`), voxelise the batch's sets on one grid as one
+            sparse tensor, so a voxel several densified clusters share is computed once and every
+            copy of a point gets the same scores. A pipeline's batch is one frame's sets in one
+            coordinate frame, which is what makes the merge meaningful; training batches (sets of
+            different frames) are never merged. Off in ``srunet`` (the paper segments each cluster
+            alone), on in ``srunet_small``.
+        features: ``occupancy``, ``intensity`` or ``occupancy+intensity`` (:class:`labelprop.backbone.NetworkSegmenter`).
+        checkpoint: None, a path, or a shipped name (``labelprop_srunet/checkpoints/<name>.pt``).
+        device: ``cpu``, ``cuda[:i]`` or ``auto``.
+        temperature: inference softmax temperature (1: off; see :class:`labelprop.backbone.NetworkSegmenter`).
     """
 
     checkpoint_package = "labelprop_srunet"
     checkpoint_label = "srunet"
+    geometry_keys = ("voxel_size",)
 
     def __init__(self, voxel_size: float = 0.05, planes: Tuple[int, ...] = DEFAULT_PLANES, depth: int = 18,
                  layers: Optional[Tuple[int, ...]] = None, init_dim: int = 32, stem_kernel: int = 5,
-                 bn_momentum: float = 0.1, features: str = "occupancy", checkpoint: Optional[str] = None,
-                 device: str = "auto", temperature: float = 1.0) -> None:
+                 bn_momentum: float = 0.1, merge_sets: bool = False, features: str = "occupancy",
+                 checkpoint: Optional[str] = None, device: str = "auto", temperature: float = 1.0) -> None:
         super().__init__(features=features, checkpoint=checkpoint, device=device, temperature=temperature)
         if not voxel_size > 0:
             raise ConfigError(f"segmenter.voxel_size={voxel_size!r} must be > 0 (metres)")
@@ -110,6 +120,7 @@ class SRUNetSegmenter(NetworkSegmenter):
         self.init_dim = int(init_dim)
         self.stem_kernel = int(stem_kernel)
         self.bn_momentum = float(bn_momentum)
+        self.merge_sets = bool(merge_sets)
         if len(self.planes) != 8:
             raise ConfigError(f"segmenter.planes needs 8 entries (4 down, 4 up stages), got {list(self.planes)}")
         if len(self.layers) != 8:
@@ -142,6 +153,15 @@ class SRUNetSegmenter(NetworkSegmenter):
 
     def prepare(self, batch: PointSetBatch) -> VoxelBatch:
         """Centre, voxelise, average features. Raises DataError on non-finite input."""
+        return self._voxelize(batch, batch.lengths)
+
+    def prepare_scored(self, batch: PointSetBatch, rows: Optional[np.ndarray]) -> VoxelBatch:
+        """:meth:`prepare`; with ``merge_sets`` the sets are voxelised as one (see the class doc)."""
+        if self.merge_sets and len(batch.lengths) > 1:
+            return self._voxelize(batch, np.array([len(batch)], np.int64))
+        return self.prepare(batch)
+
+    def _voxelize(self, batch: PointSetBatch, lengths: np.ndarray) -> VoxelBatch:
         points = np.asarray(batch.points)
         bad = ~np.isfinite(points).all(axis=1)
         if bad.any():
@@ -152,7 +172,7 @@ class SRUNetSegmenter(NetworkSegmenter):
         if bad.any():
             raise DataError(f"srunet: {int(bad.sum())} of {len(points)} points have non-finite {self.features} "
                             "features (intensity NaN/inf); clean or drop them")
-        return voxelize(points, batch.lengths, feats, self.voxel_size, self.margin)
+        return voxelize(points, lengths, feats, self.voxel_size, self.margin)
 
     def forward(self, prepared: VoxelBatch) -> Tensor:
         """``(P, C)`` logits: network scores of each input point's voxel."""
@@ -176,6 +196,8 @@ class SRUNetSegmenter(NetworkSegmenter):
 
 SRUNetSmallSegmenter = preset(
     SRUNetSegmenter, "segmenter", "srunet_small", "SRUNetSmallSegmenter",
-    doc="A narrow MinkUNet14-style preset for CPU runs and demos (same args as ``srunet``).",
-    planes=(16, 32, 64, 64, 64, 64, 48, 48), depth=14, init_dim=16, stem_kernel=3,
+    doc="A narrow MinkUNet14-style preset on 15 cm voxels for CPU runs and demos (same args as ``srunet``): "
+        "a frame's densified clusters in well under a second on 2 cores (docs/performance.md).",
+    planes=(16, 32, 64, 64, 64, 64, 48, 48), depth=14, init_dim=16, stem_kernel=3, voxel_size=0.15,
+    merge_sets=True,
 )

@@ -71,7 +71,7 @@ def test_parameter_counts(label_set) -> None:
 
 
 def test_every_point_gets_scores_and_sets_are_independent(label_set) -> None:
-    seg = tiny(label_set)
+    seg = tiny(label_set, merge_sets=False)
     a, _ = labelled_cluster(0, 600)
     b, _ = labelled_cluster(1, 900)
     batch = PointSetBatch(points=np.concatenate([a, b + 50.0]), lengths=np.array([len(a), len(b)]))
@@ -156,7 +156,7 @@ def test_checkpoints(label_set, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="num_classes=7"):
         other.bind(RunContext(label_set))
     # the wrong width: missing/unexpected keys are reported
-    wide = SRUNetSmallSegmenter(device="cpu", checkpoint=str(path))
+    wide = SRUNetSmallSegmenter(device="cpu", voxel_size=0.1, checkpoint=str(path))
     with pytest.raises(ConfigError, match="does not fit this"):
         wide.bind(RunContext(label_set))
     assert wide.network is None
