@@ -22,13 +22,13 @@ options:
     frames: 30
     num_scans: 20        # N_s; the first num_scans frames are warm-up (the window fills)
     warmup: null         # frames left out of the timings (null: num_scans)
-    segmenter: kpconv_small
-    checkpoints: {labelprop: demo, single_scan: demo_single_scan, pseudo_dense: demo_pseudo_dense}  # per method; "" = none (srunet_small ships demo and demo_single_scan, no pseudo-dense model)
+    segmenter: srunet_small   # the CPU preset of the whole frame (kpconv_small: the same three checkpoint names)
+    checkpoints: {labelprop: demo, single_scan: demo_single_scan, pseudo_dense: demo_pseudo_dense}  # per method; "" = none
     methods: [labelprop, single_scan, pseudo_dense]
     odometry: [poses, kiss_icp]   # timed apart on the same scans
     device: cpu
     threads: null        # torch threads for the suite (null: unchanged)
-    overrides: []        # more labelprop-infer overrides for every method, e.g. ["odometry=kiss_icp"]
+    overrides: [propagator.workers=2]   # labelprop-infer overrides for every method (2 cores: as the geometric suite)
   kpconv:                # pyramid + forward (+ train step) on a batch of clusters
     num_clusters: 20
     points_per_cluster: 4000

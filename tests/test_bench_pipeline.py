@@ -28,7 +28,7 @@ def figures(tmp_path_factory):
 
 def test_keys_and_consistent_figures(figures):
     fig, root = figures
-    assert fig["segmenter"] == "kpconv_small" and fig["device"] == "cpu"
+    assert fig["segmenter"] == "srunet_small" and fig["device"] == "cpu"
     assert set(fig["methods"]) == {"labelprop", "single_scan", "pseudo_dense"}
     assert json.loads((root / "out" / "pipeline.json").read_text())["methods"].keys() == fig["methods"].keys()
     expected_stages = {

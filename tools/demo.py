@@ -6,8 +6,8 @@ Everything runs offline on CPU from shipped code and checkpoints:
 1. `labelprop-simulate` (through its Python API) renders the same drive (scene
    seed never used in training) with `hdl64`, the training sensor, and
    `hdl32`, a sensor the models never saw (32 beams instead of 64).
-2. For each sensor, `pipeline=labelprop` with the cluster-trained demo model and
-   `pipeline=single_scan` with the scan-trained demo model.
+2. For each sensor and each backbone (`kpconv_small`, `srunet_small`), `pipeline=labelprop`
+   with the cluster-trained demo model and `pipeline=single_scan` with the scan-trained one.
 3. A table (mIoU per sensor per method, Hz) on stdout and in demo-out/results.md;
    bird's-eye views coloured by predicted class and by correct/wrong (blue/red,
    as the paper's qualitative figure); coloured PLY files for any viewer.
@@ -38,6 +38,8 @@ METHODS = {
     # method -> (pipeline, segmenter, checkpoint name shipped with the plugin); docs/results.md says how each was made
     "3DLabelProp (KPConv)": ("labelprop", "kpconv_small", "demo"),
     "single-scan (KPConv)": ("single_scan", "kpconv_small", "demo_single_scan"),
+    "3DLabelProp (SRU-Net)": ("labelprop", "srunet_small", "demo"),  # the whole frame in about a second
+    "single-scan (SRU-Net)": ("single_scan", "srunet_small", "demo_single_scan"),
 }
 CORRECT, WRONG, UNLABELLED = (40, 90, 230), (230, 40, 40), (160, 160, 160)
 BACKGROUND = (255, 255, 255)  # white: the unlabelled grey and the "no prediction" black stay visible

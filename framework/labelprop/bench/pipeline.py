@@ -2,7 +2,8 @@
 
 ``run(...)`` runs 3DLabelProp and, in the same process and on the same frames, the paper's two
 baselines (single-scan and pseudo-dense) with the same backbone, each with its own shipped model
-(``kpconv_small``: ``demo``, ``demo_single_scan``, ``demo_pseudo_dense``). The scans come from the
+(``demo``, ``demo_single_scan``, ``demo_pseudo_dense``; ``srunet_small`` by default, ``kpconv_small``
+ships the same three names). The scans come from the
 simulator (sensor ``hdl64``, the unseen scene seed 90210 of docs/results.md) or from a SemanticKITTI
 tree (``sequence_root``). The pipelines are built from the same config tree as ``labelprop-infer``
 (``overrides`` reach every method), and every frame goes through :meth:`Pipeline.process`.
@@ -50,7 +51,7 @@ METHODS: Dict[str, str] = {"labelprop": "labelprop", "single_scan": "single_scan
 DEFAULT_CHECKPOINTS: Dict[str, str] = {
     "labelprop": "demo", "single_scan": "demo_single_scan", "pseudo_dense": "demo_pseudo_dense",
 }
-"""The shipped ``kpconv_small`` model of each method (docs/results.md)."""
+"""The shipped model of each method, the same names for ``srunet_small`` and ``kpconv_small`` (docs/results.md)."""
 
 UNSEEN_SCENE_SEED = 90210
 """The simulated drive no shipped model was trained on (docs/results.md, the sensor-shift table)."""
@@ -373,13 +374,13 @@ def run(
     frames: int = 30,
     num_scans: int = 20,
     warmup: Optional[int] = None,
-    segmenter: str = "kpconv_small",
+    segmenter: str = "srunet_small",
     checkpoints: Optional[Dict[str, Optional[str]]] = None,
     methods: Sequence[str] = tuple(METHODS),
     odometry: Sequence[str] = ("poses", "kiss_icp"),
     device: str = "cpu",
     threads: Optional[int] = None,
-    overrides: Sequence[str] = (),
+    overrides: Sequence[str] = ("propagator.workers=2",),
     out_dir: str = ".",
 ) -> Dict[str, object]:
     """Run the suite; returns (and writes to ``out_dir/pipeline.json``) the figures.
@@ -397,7 +398,8 @@ def run(
             use the config's odometry (``overrides`` may choose one).
         device: ``segmenter.device``; ``threads``: torch's intra-op threads during the suite (None:
             unchanged).
-        overrides: more ``labelprop-infer`` overrides, given to every method.
+        overrides: more ``labelprop-infer`` overrides, given to every method (default: the propagator
+            in 2 processes, as the geometric suite: the suite's goal is for 2 cores).
     """
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
