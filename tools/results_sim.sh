@@ -21,6 +21,12 @@ infer sk_single_scan experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pip
 infer sk_pseudo_dense experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=pseudo_dense segmenter=kpconv_small segmenter.checkpoint=demo_pseudo_dense segmenter.device=cpu
 infer sk_single_scan_srunet experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=single_scan segmenter=srunet_small segmenter.checkpoint=demo_single_scan segmenter.device=cpu
 infer sk_labelprop_srunet experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=labelprop segmenter=srunet_small segmenter.checkpoint=demo segmenter.device=cpu
+infer sk_pseudo_dense_srunet experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=pseudo_dense segmenter=srunet_small segmenter.checkpoint=demo_pseudo_dense segmenter.device=cpu
+# Reflectivity (Table 7): srunet_small single-scan models trained with reflectivity, without it, with its dropout
+rf=(experiment=reflectivity target=sk,sk32,pff,ns 'report.columns=[sk,sk32,pff,ns]' dataset.frames=4 segmenter=srunet_small segmenter.device=cpu)
+infer reflectivity_with "${rf[@]}" reflectivity=with segmenter.checkpoint=demo_single_scan_reflectivity
+infer reflectivity_without "${rf[@]}" reflectivity=without segmenter.checkpoint=demo_single_scan
+infer reflectivity_dropout "${rf[@]}" reflectivity=dropout segmenter.checkpoint=demo_single_scan_reflectivity_dropout
 # The backbone of 3DLabelProp (Table 16): each backbone's cluster model on the same targets
 bb=(experiment=backbones target=sk,sk32,pff,ns 'report.columns=[sk,sk32,pff,ns]' dataset.frames=4 segmenter.device=cpu)
 infer backbones_kpconv "${bb[@]}" segmenter=kpconv_small segmenter.checkpoint=demo
@@ -36,6 +42,8 @@ infer ablation_kc experiment=ablation_kc source=sk target=sk 'report.columns=[sk
 # SLAM perturbation (Table 4): 3DLabelProp with the oracle segmenter, exact vs perturbed poses, 12 frames
 infer slam experiment=slam_perturbation pipeline=labelprop segmenter=ground_truth dataset.frames=12 \
   target=sk,ns 'report.columns=[sk,ns]'
-for dir in sk_labelprop sk_single_scan sk_pseudo_dense sk_single_scan_srunet sk_labelprop_srunet backbones_kpconv \
-    backbones_srunet ablation_dp ablation_ns ablation_kc slam; do [ -f "$out/$dir/done" ] || exit 0; done
-nice -n 10 "$bin/labelprop-report" "$out"/sk_* "$out"/backbones_* "$out"/ablation_* "$out"/slam out="$out/report"
+for dir in sk_labelprop sk_single_scan sk_pseudo_dense sk_single_scan_srunet sk_labelprop_srunet sk_pseudo_dense_srunet \
+    reflectivity_with reflectivity_without reflectivity_dropout backbones_kpconv backbones_srunet ablation_dp ablation_ns \
+    ablation_kc slam; do [ -f "$out/$dir/done" ] || exit 0; done
+nice -n 10 "$bin/labelprop-report" "$out"/sk_* "$out"/reflectivity_* "$out"/backbones_* "$out"/ablation_* "$out"/slam \
+  out="$out/report"
