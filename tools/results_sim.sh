@@ -27,6 +27,10 @@ rf=(experiment=reflectivity target=sk,sk32,pff,ns 'report.columns=[sk,sk32,pff,n
 infer reflectivity_with "${rf[@]}" reflectivity=with segmenter.checkpoint=demo_single_scan_reflectivity
 infer reflectivity_without "${rf[@]}" reflectivity=without segmenter.checkpoint=demo_single_scan
 infer reflectivity_dropout "${rf[@]}" reflectivity=dropout segmenter.checkpoint=demo_single_scan_reflectivity_dropout
+# Reflectivity (Table 6): the SRU-Net rows, with and without, on sk and the scene-shift target sp
+rm6=(experiment=reflectivity_models dataset.frames=4 segmenter=srunet_small segmenter.device=cpu)
+infer reflmodels_with "${rm6[@]}" reflectivity=with segmenter.checkpoint=demo_single_scan_reflectivity
+infer reflmodels_without "${rm6[@]}" reflectivity=without segmenter.checkpoint=demo_single_scan
 # The backbone of 3DLabelProp (Table 16): each backbone's cluster model on the same targets
 bb=(experiment=backbones target=sk,sk32,pff,ns 'report.columns=[sk,sk32,pff,ns]' dataset.frames=4 segmenter.device=cpu)
 infer backbones_kpconv "${bb[@]}" segmenter=kpconv_small segmenter.checkpoint=demo
@@ -43,7 +47,7 @@ infer ablation_kc experiment=ablation_kc source=sk target=sk 'report.columns=[sk
 infer slam experiment=slam_perturbation pipeline=labelprop segmenter=ground_truth dataset.frames=12 \
   target=sk,ns 'report.columns=[sk,ns]'
 for dir in sk_labelprop sk_single_scan sk_pseudo_dense sk_single_scan_srunet sk_labelprop_srunet sk_pseudo_dense_srunet \
-    reflectivity_with reflectivity_without reflectivity_dropout backbones_kpconv backbones_srunet ablation_dp ablation_ns \
+    reflectivity_with reflectivity_without reflectivity_dropout reflmodels_with reflmodels_without backbones_kpconv backbones_srunet ablation_dp ablation_ns \
     ablation_kc slam; do [ -f "$out/$dir/done" ] || exit 0; done
-nice -n 10 "$bin/labelprop-report" "$out"/sk_* "$out"/reflectivity_* "$out"/backbones_* "$out"/ablation_* "$out"/slam \
+nice -n 10 "$bin/labelprop-report" "$out"/sk_* "$out"/reflectivity_* "$out"/reflmodels_* "$out"/backbones_* "$out"/ablation_* "$out"/slam \
   out="$out/report"
