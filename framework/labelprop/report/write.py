@@ -110,7 +110,7 @@ def plot(table: Table, out: Path, formats: tuple = ("png", "svg")) -> List[Path]
         for ax in (ax1, ax2):
             ax.grid(alpha=0.3)
     else:
-        fig, ax1 = plt.subplots(figsize=(max(6.0, 1.1 * len(columns) + 2), 4.2))
+        fig, ax1 = plt.subplots(figsize=(max(6.0, 1.1 * len(columns) + 2), 4.2 + 0.2 * len(rows)))
         width = 0.8 / len(rows)
         x = np.arange(len(columns))
         for i, row in enumerate(rows):
@@ -122,7 +122,8 @@ def plot(table: Table, out: Path, formats: tuple = ("png", "svg")) -> List[Path]
         ax1.set_xticks(x, columns)
         ax1.set_xlabel("evaluation target")
         ax1.set_ylabel("mIoU (%)")
-        ax1.legend(title="row", fontsize=8)
+        # below the axes: inside, the legend of long row names hides bars
+        ax1.legend(title="row", fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
         ax1.grid(axis="y", alpha=0.3)
     fig.suptitle(table.title)
     fig.tight_layout()
