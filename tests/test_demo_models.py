@@ -13,7 +13,8 @@ SHIPPED = [("kpconv_small", "demo", "occupancy"), ("kpconv_small", "demo_single_
            ("srunet_small", "demo_single_scan", "occupancy"), ("srunet_small", "demo_pseudo_dense", "occupancy"),
            ("srunet_small", "demo_single_scan_reflectivity", "intensity"),
            ("srunet_small", "demo_single_scan_reflectivity_dropout", "intensity"),
-           ("srunet_small", "demo_single_scan_reflectivity_dropout", "occupancy")]
+           ("srunet_small", "demo_single_scan_reflectivity_dropout", "occupancy"),
+           ("srunet_small", "demo_hdl32", "occupancy"), ("srunet_small", "demo_hdl32_single_scan", "occupancy")]
 
 
 @pytest.mark.parametrize("backbone,name,features", SHIPPED)

@@ -22,6 +22,10 @@ infer sk_pseudo_dense experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pi
 infer sk_single_scan_srunet experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=single_scan segmenter=srunet_small segmenter.checkpoint=demo_single_scan segmenter.device=cpu
 infer sk_labelprop_srunet experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=labelprop segmenter=srunet_small segmenter.checkpoint=demo segmenter.device=cpu
 infer sk_pseudo_dense_srunet experiment=cross_dataset_sk "${tg[@]}" dataset.frames=4 pipeline=pseudo_dense segmenter=srunet_small segmenter.checkpoint=demo_pseudo_dense segmenter.device=cpu
+# Trained on simulated hdl32, the nuScenes stand-in's sensor (Table 10's rows): evaluated on ns, sk, sk32, pff
+nst=(experiment=cross_dataset_ns target=ns,sk,sk32,pff 'report.columns=[ns,sk,sk32,pff]' dataset.frames=4 segmenter=srunet_small segmenter.device=cpu)
+infer ns_labelprop_srunet "${nst[@]}" pipeline=labelprop segmenter.checkpoint=demo_hdl32
+infer ns_single_scan_srunet "${nst[@]}" pipeline=single_scan segmenter.checkpoint=demo_hdl32_single_scan
 # Reflectivity (Table 7): srunet_small single-scan models trained with reflectivity, without it, with its dropout
 rf=(experiment=reflectivity target=sk,sk32,pff,ns 'report.columns=[sk,sk32,pff,ns]' dataset.frames=4 segmenter=srunet_small segmenter.device=cpu)
 infer reflectivity_with "${rf[@]}" reflectivity=with segmenter.checkpoint=demo_single_scan_reflectivity
@@ -47,7 +51,7 @@ infer ablation_kc experiment=ablation_kc source=sk target=sk 'report.columns=[sk
 infer slam experiment=slam_perturbation pipeline=labelprop segmenter=ground_truth dataset.frames=12 \
   target=sk,ns 'report.columns=[sk,ns]'
 for dir in sk_labelprop sk_single_scan sk_pseudo_dense sk_single_scan_srunet sk_labelprop_srunet sk_pseudo_dense_srunet \
-    reflectivity_with reflectivity_without reflectivity_dropout reflmodels_with reflmodels_without backbones_kpconv backbones_srunet ablation_dp ablation_ns \
-    ablation_kc slam; do [ -f "$out/$dir/done" ] || exit 0; done
-nice -n 10 "$bin/labelprop-report" "$out"/sk_* "$out"/reflectivity_* "$out"/reflmodels_* "$out"/backbones_* "$out"/ablation_* "$out"/slam \
+    ns_labelprop_srunet ns_single_scan_srunet reflectivity_with reflectivity_without reflectivity_dropout \
+    reflmodels_with reflmodels_without backbones_kpconv backbones_srunet ablation_dp ablation_ns ablation_kc slam; do [ -f "$out/$dir/done" ] || exit 0; done
+nice -n 10 "$bin/labelprop-report" "$out"/sk_* "$out"/ns_* "$out"/reflectivity_* "$out"/reflmodels_* "$out"/backbones_* "$out"/ablation_* "$out"/slam \
   out="$out/report"
