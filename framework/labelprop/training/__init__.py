@@ -15,7 +15,8 @@ _EXPORTS = {
     "ClassIndex": "sampling", "DrawSampler": "sampling", "class_weights": "options",
     "Augmentation": "augment", "lovasz_softmax": "losses", "training_loss": "losses",
     "DataOptions": "options", "LabelpropDataModule": "datamodule",
-    "OptimOptions": "options", "LossOptions": "options", "TrainSettings": "options", "SegmenterModule": "module", "TrainingDiverged": "module",
+    "OptimOptions": "options", "LossOptions": "options", "TrainSettings": "options",
+    "SegmenterModule": "module", "TrainingDiverged": "module",
     "LastCheckpoint": "callbacks", "train": "run",
 }
 

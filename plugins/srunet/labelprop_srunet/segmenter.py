@@ -197,7 +197,7 @@ class SRUNetSegmenter(NetworkSegmenter):
 SRUNetSmallSegmenter = preset(
     SRUNetSegmenter, "segmenter", "srunet_small", "SRUNetSmallSegmenter",
     doc="A narrow MinkUNet14-style preset on 15 cm voxels for CPU runs and demos (same args as ``srunet``): "
-        "a frame's densified clusters in well under a second on 2 cores (docs/performance.md).",
+        "a frame's densified clusters (~0.8 M points) in about a second on 2 cores (docs/performance.md).",
     planes=(16, 32, 64, 64, 64, 64, 48, 48), depth=14, init_dim=16, stem_kernel=3, voxel_size=0.15,
     merge_sets=True,
 )
