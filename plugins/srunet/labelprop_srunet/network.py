@@ -5,11 +5,17 @@ stem conv (kernel 5) at tensor stride 1; 4 encoder stages (kernel-2 stride-2 con
 BN, ReLU, residual blocks) to stride 16; 4 decoder stages (kernel-2 stride-2
 transposed conv, BN, ReLU, concatenation with the encoder skip of the same stride
 (the stem output at the last stage), residual blocks); a final 1x1 conv with bias.
+
+``MinkUNet.forward(x, rows)`` computes the scores of some stride-1 voxels only: the encoder runs
+on every voxel (they all feed the coarser levels), the decoder only where those voxels' receptive
+field needs it (:meth:`MinkUNet.decoder_plan`).
 """
 
 from __future__ import annotations
 
-from typing import Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
+
+import torch
 
 from torch import Tensor, nn
 
@@ -20,6 +26,7 @@ from labelprop_srunet.sparse import (
     SparseConvTranspose3d,
     SparseReLU,
     SparseTensor,
+    CoordKey,
     sparse_cat,
 )
 
@@ -49,11 +56,14 @@ class BasicBlock(nn.Module):
             if in_channels != out_channels else None
         )
 
-    def forward(self, x: SparseTensor) -> SparseTensor:
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.bn2(self.conv2(out))
+    def forward(self, x: SparseTensor, mid: Optional[CoordKey] = None, out: Optional[CoordKey] = None) -> SparseTensor:
+        """``mid``, ``out``: the voxels to compute after the first conv and at the end (subsets of
+        ``x``'s coordinates, ``mid`` the neighbourhood of ``out``; None: all of ``x``'s)."""
+        y = self.relu(self.bn1(self.conv1(x, mid)))
+        y = self.bn2(self.conv2(y, out))
+        x = x if out is None else x.restrict(out)
         skip = x if self.downsample is None else self.downsample(x)
-        return self.relu(out.replace(out.feats + skip.feats))
+        return self.relu(y.replace(y.feats + skip.feats))
 
 
 def _stage(in_channels: int, planes: int, blocks: int, bn_momentum: float) -> nn.Sequential:
@@ -124,17 +134,65 @@ class MinkUNet(nn.Module):
         """Voxel margin the input coordinates need so that every query stays in range."""
         return (max(self.stem_kernel // 2, 1) + 1) << self.NUM_LEVELS
 
-    def forward(self, x: SparseTensor) -> Tensor:
+    def forward(self, x: SparseTensor, rows: Optional[Tensor] = None) -> Tensor:
+        """``(N, C)`` logits of every voxel of ``x``, or with ``rows`` (sorted unique ``(R,)`` int64
+        voxel rows) ``(R, C)`` logits of those voxels only: the same values (up to float32
+        summation order), with the decoder computed only where they need it."""
         out = self.stem(x)
         skips = [out]
         for down, enc in zip(self.down, self.enc):
             out = enc(down(out))
             skips.append(out)
         skips.pop()  # the stride-16 output is the bottleneck, not a skip
-        for up, dec in zip(self.up, self.dec):
+        plan = [None] * len(self.dec) if rows is None else self.decoder_plan(x, rows)
+        for up, dec, stage in zip(self.up, self.dec, plan):
             skip = skips.pop()
-            out = dec(sparse_cat(up(out, skip), skip))
-        return self.final(out).feats
+            if stage is None:
+                out = dec(sparse_cat(up(out, skip), skip))
+                continue
+            first, sets = stage
+            out = sparse_cat(up(out, first), skip.restrict(first))
+            for block, (mid, end) in zip(dec, sets):
+                out = block(out, mid, end)
+        out = self.final(out).feats
+        if rows is not None and plan[-1] is None:  # nothing restricted: select the rows
+            out = out.index_select(0, rows)
+        return out
+
+    max_restricted_share = 0.75
+    """A decoder stage is restricted only when it then computes at most this share of its voxels
+    (the coarser stages, whose voxels the restriction would barely thin, run on all of theirs)."""
+
+    def decoder_plan(self, x: SparseTensor, rows: Tensor) -> List[Optional[Tuple[CoordKey, List[Tuple[CoordKey, CoordKey]]]]]:
+        """Per decoder stage (coarsest first), None (all its voxels) or ``(input, [(mid, out)] per
+        block)``: the coordinate keys (:meth:`SparseContext.restrict`) the stage computes so that the
+        final stride-1 voxels ``rows`` get their exact scores. Worked out from the finest stage up:
+        a block's output voxels need its second conv's inputs (their neighbourhood), which need the
+        first conv's (the neighbourhood of that); the stage's input voxels need their parents at the
+        next coarser stride."""
+        ctx = x.context
+        plan: List[Optional[Tuple[CoordKey, List[Tuple[CoordKey, CoordKey]]]]] = [None] * len(self.dec)
+        need = rows
+        stride = 1
+        for i in reversed(range(len(self.dec))):
+            key = (stride, "")
+            sets = []
+            for j in reversed(range(len(self.dec[i]))):
+                mid = ctx.neighbourhood(key, need, 3)
+                sets.append((need, mid))
+                need = ctx.neighbourhood(key, mid, 3)
+            total = ctx.keys[key].numel()
+            if need.numel() > self.max_restricted_share * total:
+                break
+            tag = f"scored{i}"
+            blocks = [(ctx.restrict(key, mid, f"{tag}.{j}m"), ctx.restrict(key, end, f"{tag}.{j}o"))
+                      for j, (end, mid) in enumerate(reversed(sets))]
+            plan[i] = (ctx.restrict(key, need, f"{tag}.in"), blocks)
+            if i == 0:
+                break
+            need = ctx.parents(key, need)
+            stride *= 2
+        return plan
 
 
 def count_parameters(module: nn.Module) -> int:

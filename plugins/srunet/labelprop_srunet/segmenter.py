@@ -55,23 +55,40 @@ def voxelize(points: np.ndarray, lengths: np.ndarray, feats: np.ndarray, voxel_s
     Args:
         points: ``(P, 3)`` float xyz, finite. lengths: ``(B,)`` int64 points per set.
         feats: ``(P, F)`` float32 point features. margin: voxels added around the scene.
+
+    The centring and the division are in float64 (world coordinates far from the origin keep their
+    voxel), in place on one ``(3, P)`` copy; a constant feature column (occupancy) is not averaged.
     """
+    lengths = np.asarray(lengths, np.int64)
     num_sets = len(lengths)
-    pts = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float64))
-    set_idx = torch.repeat_interleave(torch.arange(num_sets), torch.from_numpy(np.asarray(lengths, np.int64)))
-    f = torch.from_numpy(np.ascontiguousarray(feats, dtype=np.float32))
-    if len(pts) == 0:
-        return VoxelBatch(torch.zeros(0, dtype=torch.int64), f.reshape(0, f.shape[1]), torch.zeros(0, dtype=torch.int64),
-                          1, KeyLayout.fit(1, max(num_sets, 1)).batch_bits, num_sets)
-    counts = torch.bincount(set_idx, minlength=num_sets).clamp_(min=1).to(torch.float64)
-    means = torch.zeros(num_sets, 3, dtype=torch.float64).index_add_(0, set_idx, pts) / counts[:, None]
-    grid = torch.floor((pts - means[set_idx]) / voxel_size).to(torch.int64)
-    grid -= grid.min(dim=0).values
-    grid += margin
-    layout = KeyLayout.fit(int(grid.max()) + margin, num_sets)
-    keys, inverse = torch.unique(layout.pack(torch.cat([set_idx[:, None], grid], dim=1)), sorted=True, return_inverse=True)
-    vox_counts = torch.bincount(inverse, minlength=len(keys)).to(torch.float32)
-    vfeats = torch.zeros(len(keys), f.shape[1]).index_add_(0, inverse, f) / vox_counts[:, None]
+    f = np.ascontiguousarray(feats, dtype=np.float32)
+    if len(points) == 0:
+        return VoxelBatch(torch.zeros(0, dtype=torch.int64), torch.from_numpy(f.reshape(0, f.shape[1])),
+                          torch.zeros(0, dtype=torch.int64), 1, KeyLayout.fit(1, max(num_sets, 1)).batch_bits, num_sets)
+    # (3, P) rows: every pass below reads one contiguous row per axis
+    grid = np.ascontiguousarray(np.asarray(points).T, dtype=np.float64)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    filled = lengths > 0
+    means = np.zeros((3, num_sets))
+    means[:, filled] = np.add.reduceat(grid, starts[filled], axis=1) / lengths[filled]
+    grid -= means if num_sets == 1 else np.repeat(means, lengths, axis=1)
+    grid /= voxel_size
+    np.floor(grid, out=grid)
+    cells = grid.astype(np.int64)
+    cells -= (cells.min(axis=1) - margin)[:, None]
+    layout = KeyLayout.fit(int(cells.max()) + margin, num_sets)
+    s = layout.axis_bits
+    packed = cells[0] << (2 * s)
+    packed |= cells[1] << s
+    packed |= cells[2]
+    if num_sets > 1:
+        packed |= np.repeat(np.arange(num_sets, dtype=np.int64) << (3 * s), lengths)
+    keys, inverse = torch.unique(torch.from_numpy(packed), sorted=True, return_inverse=True)
+    if (f.shape[1] == 1 and f.size and (f == f[0, 0]).all()):  # constant (occupancy): every voxel's mean
+        vfeats = torch.full((len(keys), 1), float(f[0, 0]))
+    else:
+        vox_counts = torch.bincount(inverse, minlength=len(keys)).to(torch.float32)
+        vfeats = torch.zeros(len(keys), f.shape[1]).index_add_(0, inverse, torch.from_numpy(f)) / vox_counts[:, None]
     return VoxelBatch(keys, vfeats, inverse, layout.axis_bits, layout.batch_bits, num_sets)
 
 
@@ -185,13 +202,13 @@ class SRUNetSegmenter(NetworkSegmenter):
         return logits.index_select(0, prepared.inverse)
 
     def forward_scored(self, prepared: VoxelBatch, rows: Optional[np.ndarray]) -> Tensor:
-        """``(R, C)`` logits of the input rows ``rows`` (None: all): the network on every voxel (the
-        context), the scores copied to those rows only."""
+        """``(R, C)`` logits of the input rows ``rows`` (None: all): the encoder on every voxel (the
+        context), the decoder only where the voxels of those rows need it (:meth:`MinkUNet.forward`)."""
         if rows is None or prepared.keys.numel() == 0:
             return super().forward_scored(prepared, rows)
-        logits = self.network(prepared.sparse_tensor())
         take = torch.from_numpy(np.asarray(rows, np.int64)).to(prepared.inverse.device)
-        return logits.index_select(0, prepared.inverse.index_select(0, take))
+        voxels, at = torch.unique(prepared.inverse.index_select(0, take), sorted=True, return_inverse=True)
+        return self.network(prepared.sparse_tensor(), voxels).index_select(0, at)
 
 
 SRUNetSmallSegmenter = preset(

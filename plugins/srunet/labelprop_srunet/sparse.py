@@ -17,6 +17,10 @@ coordinate manager / spconv's ``indice_key``):
   the stored fine coordinates.
 * Maps are cached per (coordinate key, kernel, stride, dilation) on the
   :class:`SparseContext` shared by all tensors derived from one input.
+* Restricted outputs (inference of a few voxels' scores): a *subset* coordinate set
+  (:meth:`SparseContext.restrict`) holds some rows of a full one; a convolution onto it
+  keeps the full map's pairs whose output is in the subset, in the same order, so each
+  output sums the same terms in the same order as the full convolution.
 * Compute is gather - GEMM - scatter over pairs stored CSR by kernel offset:
   per offset (and chunk) one ``index_select``, one ``mm``, one ``index_add_``,
   with a hand-written backward (the same dataflow on the transposed map).
@@ -113,6 +117,8 @@ class KernelMap:
         num_in: input voxel count; num_out: output voxel count.
         identity: offset index whose pairs are ``i -> i`` for every voxel (the
             submanifold centre; not stored in the arrays), or -1.
+        identity_rows: with ``identity >= 0``, ``(num_out,)`` int64 the input row of each output
+            at the centre offset (a map onto a subset of its input's voxels); None: ``i -> i``.
     """
 
     in_idx: Tensor
@@ -121,6 +127,7 @@ class KernelMap:
     num_in: int
     num_out: int
     identity: int = -1
+    identity_rows: Optional[Tensor] = None
 
     @property
     def kernel_volume(self) -> int:
@@ -128,11 +135,40 @@ class KernelMap:
 
     @property
     def num_pairs(self) -> int:
-        return int(self.ptr[-1]) + (self.num_in if self.identity >= 0 else 0)
+        return int(self.ptr[-1]) + (self.num_out if self.identity >= 0 else 0)
 
     def transposed(self) -> "KernelMap":
         """The map of the transposed convolution (inputs and outputs swapped)."""
+        if self.identity_rows is not None:
+            raise ConfigError("a map onto a subset of voxels has no transposed map")
         return KernelMap(self.out_idx, self.in_idx, self.ptr, self.num_out, self.num_in, self.identity)
+
+    def onto(self, out_rows: Tensor, out_rank: Tensor, in_rank: Optional[Tensor]) -> "KernelMap":
+        """This map restricted to the outputs ``out_rows`` (sorted unique ``(n,)`` int64), in the
+        order of its pairs.
+
+        ``out_rank``: ``(num_out,)`` int64 the row of each output in ``out_rows`` (-1 outside);
+        ``in_rank``: ``(num_in,)`` int64 the row of each input in the restricted input (-1 outside;
+        None: the whole input). The restricted input must hold every input the kept pairs read.
+        """
+        keep = out_rank.index_select(0, self.out_idx) >= 0
+        in_idx = self.in_idx[keep]
+        out_idx = out_rank.index_select(0, self.out_idx[keep])
+        kept = torch.zeros(keep.numel() + 1, dtype=torch.int64, device=keep.device)
+        torch.cumsum(keep, 0, out=kept[1:])  # kept[j]: pairs kept among the first j
+        ptr = (0, *kept.index_select(0, torch.tensor(self.ptr[1:], device=keep.device)).tolist())
+        ident = None
+        num_in = self.num_in
+        if in_rank is not None:
+            in_idx = in_rank.index_select(0, in_idx)
+            num_in = int((in_rank >= 0).sum())
+            if in_idx.numel() and int(in_idx.min()) < 0:
+                raise ConfigError("the restricted input lacks voxels its outputs read: restrict it to their neighbourhood")
+        if self.identity >= 0:
+            ident = out_rows if in_rank is None else in_rank.index_select(0, out_rows)
+            if ident.numel() and int(ident.min()) < 0:
+                raise ConfigError("the restricted input lacks the output voxels themselves")
+        return KernelMap(in_idx, out_idx, ptr, num_in, out_rows.numel(), self.identity, ident)
 
 
 @dataclass
@@ -150,16 +186,71 @@ class SparseContext:
     keys: Dict[CoordKey, Tensor] = field(default_factory=dict)
     maps: Dict[tuple, KernelMap] = field(default_factory=dict)
     down: Dict[CoordKey, Tuple[CoordKey, int, int, int]] = field(default_factory=dict)
+    subsets: Dict[CoordKey, Tuple[CoordKey, Tensor, Tensor]] = field(default_factory=dict)
+    """For each subset coordinate key (:meth:`restrict`): its full key, its rows there (sorted
+    unique ``(n,)`` int64) and the rank of every full row in it (``(N,)`` int64, -1 outside)."""
+
+    # ----- subsets (restricted outputs) -----------------------------------------------
+    def restrict(self, key: CoordKey, rows: Tensor, tag: str) -> CoordKey:
+        """Register the voxels ``rows`` (sorted unique ``(n,)`` int64) of the full coordinate set
+        ``key`` as the coordinates ``(stride, tag)``; returns that key."""
+        if key in self.subsets:
+            raise ConfigError(f"restrict: {key} is itself a subset; restrict its full coordinates {self.subsets[key][0]}")
+        out_key = (key[0], tag)
+        if out_key in self.keys:
+            raise ConfigError(f"coordinate key {out_key} already exists")
+        full = self.keys[key]
+        rank = torch.full((full.numel(),), -1, dtype=torch.int64, device=full.device)
+        rank[rows] = torch.arange(rows.numel(), device=full.device)
+        self.keys[out_key] = full.index_select(0, rows)
+        self.subsets[out_key] = (key, rows, rank)
+        return out_key
+
+    def full_of(self, key: CoordKey) -> Tuple[CoordKey, Optional[Tensor], Optional[Tensor]]:
+        """``(full key, rows, rank)`` of a coordinate key (rows and rank None for a full one)."""
+        if key in self.subsets:
+            return self.subsets[key]
+        return key, None, None
+
+    def neighbourhood(self, key: CoordKey, rows: Tensor, kernel_size: int = 3) -> Tensor:
+        """Sorted rows ``(m,)`` int64 of the full coordinates ``key`` that a submanifold conv of
+        ``kernel_size`` reads to compute the outputs ``rows`` (the rows themselves included)."""
+        kmap = self.submanifold_map(key, kernel_size)
+        mask = torch.zeros(kmap.num_out, dtype=torch.bool, device=rows.device)
+        mask[rows] = True
+        mask[kmap.in_idx[mask.index_select(0, kmap.out_idx)]] = True
+        return mask.nonzero().squeeze(1)
+
+    def parents(self, fine: CoordKey, rows: Tensor) -> Tensor:
+        """Sorted rows ``(m,)`` int64 of the kernel-2 stride-2 coordinates made from the full
+        coordinates ``fine`` that hold the voxels ``rows`` of ``fine``."""
+        kmap, _ = self.downsample_map(fine, 2, 2, 0)
+        parent = torch.empty(kmap.num_in, dtype=torch.int64, device=rows.device)
+        parent[kmap.in_idx] = kmap.out_idx  # each fine voxel feeds exactly one coarse voxel
+        return torch.unique(parent.index_select(0, rows))
 
     # ----- maps -----------------------------------------------------------------------
-    def submanifold_map(self, key: CoordKey, kernel_size: int, dilation: int = 1) -> KernelMap:
-        """Map of a submanifold conv (outputs = inputs) with an odd ``kernel_size``."""
+    def submanifold_map(self, key: CoordKey, kernel_size: int, dilation: int = 1,
+                        out_key: Optional[CoordKey] = None) -> KernelMap:
+        """Map of a submanifold conv (outputs = inputs) with an odd ``kernel_size``; with ``out_key``
+        (a subset of the same full coordinates, :meth:`restrict`), the outputs are only those voxels
+        (``key`` must then hold their neighbourhood)."""
         if kernel_size % 2 != 1:
             raise ConfigError(f"submanifold convolutions need an odd kernel size, got {kernel_size}")
-        cache_key = ("subm", key, key, kernel_size, 1, dilation)
+        out_key = key if out_key is None else out_key
+        cache_key = ("subm", key, out_key, kernel_size, 1, dilation)
         kmap = self.maps.get(cache_key)
         if kmap is None:
-            kmap = _build_submanifold(self.keys[key], self.layout, kernel_size, dilation)
+            full_in, _, in_rank = self.full_of(key)
+            full_out, out_rows, out_rank = self.full_of(out_key)
+            if full_in != full_out:
+                raise ConfigError(f"a submanifold conv stays on its coordinates: {key} and {out_key} differ")
+            if key == out_key:  # a submanifold conv on these coordinates (a subset's own neighbours only)
+                kmap = _build_submanifold(self.keys[key], self.layout, kernel_size, dilation)
+            else:
+                if out_rows is None:
+                    raise ConfigError(f"a conv from the subset {key} back onto all of {out_key} is not supported")
+                kmap = self.submanifold_map(full_in, kernel_size, dilation).onto(out_rows, out_rank, in_rank)
             self.maps[cache_key] = kmap
         return kmap
 
@@ -184,14 +275,25 @@ class SparseContext:
 
     def upsample_map(self, key: CoordKey, target: Optional[CoordKey], kernel_size: int, stride: int) -> Tuple[KernelMap, CoordKey]:
         """Map of a transposed conv from coarse ``key`` back onto fine ``target`` coordinates."""
-        origin = self.down.get(key)
+        coarse_full, _, coarse_rank = self.full_of(key)
+        origin = self.down.get(coarse_full)
         if target is None:
             if origin is None:
                 raise ConfigError(f"no strided convolution produced coordinates {key}: nothing to transpose back to")
             target = origin[0]
+        fine_full, fine_rows, fine_rank = self.full_of(target)
         for (kind, fine, coarse, k, s, p), kmap in self.maps.items():
-            if kind == "down" and fine == target and coarse == key and k == kernel_size and s == stride:
-                return kmap.transposed(), target
+            if kind == "down" and fine == fine_full and coarse == coarse_full and k == kernel_size and s == stride:
+                if fine_rows is None and coarse_rank is None:
+                    return kmap.transposed(), target
+                if fine_rows is None:
+                    raise ConfigError(f"a transposed conv from the subset {key} back onto all of {target} is not supported")
+                cache_key = ("up", key, target, kernel_size, stride, 0)
+                restricted = self.maps.get(cache_key)
+                if restricted is None:
+                    restricted = kmap.transposed().onto(fine_rows, fine_rank, coarse_rank)
+                    self.maps[cache_key] = restricted
+                return restricted, target
         raise ConfigError(
             f"no cached kernel-{kernel_size} stride-{stride} map from {target} to {key}; "
             "a transposed convolution must follow the matching strided one"
@@ -302,7 +404,7 @@ DENSE_MAX_WIDTH = 160
 
 
 def _neighbour_table(in_idx: Tensor, out_idx: Tensor, ptr: Sequence[int], num_in: int, num_out: int,
-                     identity: int) -> Tensor:
+                     identity: int, identity_rows: Optional[Tensor] = None) -> Tensor:
     """``(N_out, K)`` int64 input row per (output, offset); ``num_in`` (a zero pad row) where missing."""
     volume = len(ptr) - 1
     table = torch.full((num_out, volume), num_in, dtype=torch.int64, device=in_idx.device)
@@ -311,7 +413,7 @@ def _neighbour_table(in_idx: Tensor, out_idx: Tensor, ptr: Sequence[int], num_in
                                         torch.tensor([ptr[k + 1] - ptr[k] for k in range(volume)], device=in_idx.device))
         table[out_idx, k_idx] = in_idx
     if identity >= 0:
-        table[:, identity] = torch.arange(num_out, device=in_idx.device)
+        table[:, identity] = torch.arange(num_out, device=in_idx.device) if identity_rows is None else identity_rows
     return table
 
 
@@ -340,15 +442,15 @@ class _SparseConvFn(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, feats: Tensor, weight: Tensor, in_idx: Tensor, out_idx: Tensor, ptr: Tuple[int, ...],
-                num_out: int, identity: int) -> Tensor:  # type: ignore[override]
+                num_out: int, identity: int, identity_rows: Optional[Tensor]) -> Tensor:  # type: ignore[override]
         ctx.ptr, ctx.identity = ptr, identity
         ctx.dense = weight.shape[0] * weight.shape[1] <= DENSE_MAX_WIDTH and weight.shape[0] > 1
         if ctx.dense:
-            table = _neighbour_table(in_idx, out_idx, ptr, feats.shape[0], num_out, identity)
+            table = _neighbour_table(in_idx, out_idx, ptr, feats.shape[0], num_out, identity, identity_rows)
             ctx.save_for_backward(feats, weight, table)
             return _dense_forward(feats, weight, table)
-        ctx.save_for_backward(feats, weight, in_idx, out_idx)
-        return _conv_forward(feats, weight, in_idx, out_idx, ptr, num_out, identity)
+        ctx.save_for_backward(feats, weight, in_idx, out_idx, identity_rows)
+        return _conv_forward(feats, weight, in_idx, out_idx, ptr, num_out, identity, identity_rows)
 
     @staticmethod
     @torch.autograd.function.once_differentiable
@@ -358,35 +460,40 @@ class _SparseConvFn(torch.autograd.Function):
         if ctx.dense:
             feats, weight, table = ctx.saved_tensors
             return _dense_backward(feats, weight, table, grad_out, ctx.needs_input_grad[0], ctx.needs_input_grad[1]) + (
-                None, None, None, None, None)
-        feats, weight, in_idx, out_idx = ctx.saved_tensors
+                None, None, None, None, None, None)
+        feats, weight, in_idx, out_idx, identity_rows = ctx.saved_tensors
         grad_feats = grad_weight = None
         if ctx.needs_input_grad[0]:
             # the transposed map with transposed weights: the same dataflow, in/out swapped
-            grad_feats = _conv_forward(grad_out, weight.transpose(1, 2), out_idx, in_idx, ptr, feats.shape[0], identity)
+            if identity_rows is None:
+                grad_feats = _conv_forward(grad_out, weight.transpose(1, 2), out_idx, in_idx, ptr, feats.shape[0], identity)
+            else:  # a restricted map: its centre is a gather, so its transpose is a scatter
+                grad_feats = _conv_forward(grad_out, weight.transpose(1, 2), out_idx, in_idx, ptr, feats.shape[0], -1)
+                grad_feats.index_add_(0, identity_rows, grad_out.mm(weight[identity].t()))
         if ctx.needs_input_grad[1]:
             grad_weight = torch.zeros_like(weight)
             if identity >= 0:
-                torch.mm(feats.t(), grad_out, out=grad_weight[identity])
+                centre = feats if identity_rows is None else feats.index_select(0, identity_rows)
+                torch.mm(centre.t(), grad_out, out=grad_weight[identity])
             for k in range(len(ptr) - 1):
                 for s in range(ptr[k], ptr[k + 1], CHUNK_ROWS):
                     e = min(s + CHUNK_ROWS, ptr[k + 1])
                     g_in = feats.index_select(0, in_idx[s:e])
                     g_out = grad_out.index_select(0, out_idx[s:e])
                     grad_weight[k].addmm_(g_in.t(), g_out)
-        return grad_feats, grad_weight, None, None, None, None, None
+        return grad_feats, grad_weight, None, None, None, None, None, None
 
 
 def _conv_forward(feats: Tensor, weight: Tensor, in_idx: Tensor, out_idx: Tensor, ptr: Sequence[int],
-                  num_out: int, identity: int) -> Tensor:
+                  num_out: int, identity: int, identity_rows: Optional[Tensor] = None) -> Tensor:
     """``(num_out, C_out)`` result of the pairs ``ptr``-segmented by offset; see :class:`_SparseConvFn`.
 
     Per offset and per chunk of at most :data:`CHUNK_ROWS` pairs: gather the input
     rows, one GEMM with ``weight[k]`` ``(C_in, C_out)``, ``index_add_`` into the output.
     """
     c_out = weight.shape[2]
-    if identity >= 0:
-        out = feats.mm(weight[identity])  # the centre offset: no gather, no scatter
+    if identity >= 0:  # the centre offset: no scatter (no gather either on the full coordinates)
+        out = (feats if identity_rows is None else feats.index_select(0, identity_rows)).mm(weight[identity])
     else:
         out = feats.new_zeros((num_out, c_out))
     for k in range(len(ptr) - 1):
@@ -405,7 +512,8 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
         raise ConfigError(f"weight has {weight.shape[0]} kernel offsets but the map has {kmap.kernel_volume}")
     if feats.shape[0] != kmap.num_in:
         raise ConfigError(f"features have {feats.shape[0]} rows but the map expects {kmap.num_in}")
-    return _SparseConvFn.apply(feats.contiguous(), weight, kmap.in_idx, kmap.out_idx, kmap.ptr, kmap.num_out, kmap.identity)
+    return _SparseConvFn.apply(feats.contiguous(), weight, kmap.in_idx, kmap.out_idx, kmap.ptr, kmap.num_out, kmap.identity,
+                               kmap.identity_rows)
 
 
 # ---------------------------------------------------------------------------------------
@@ -463,6 +571,20 @@ class SparseTensor:
     def replace(self, feats: Tensor) -> "SparseTensor":
         return SparseTensor(feats, self.coord_key, self.context)
 
+    def restrict(self, key: CoordKey) -> "SparseTensor":
+        """The rows of this tensor at the coordinates ``key``, a subset of this tensor's coordinates
+        (or of the full coordinates this tensor is a subset of, when it holds all of ``key``)."""
+        if key == self.coord_key:
+            return self
+        full, rows, _ = self.context.full_of(key)
+        mine, _, rank = self.context.full_of(self.coord_key)
+        if full != mine or rows is None:
+            raise ConfigError(f"cannot restrict a tensor on {self.coord_key} to {key}")
+        at = rows if rank is None else rank.index_select(0, rows)
+        if at.numel() and int(at.min()) < 0:
+            raise ConfigError(f"the tensor on {self.coord_key} lacks some voxels of {key}")
+        return SparseTensor(self.feats.index_select(0, at), key, self.context)
+
     def __len__(self) -> int:
         return self.feats.shape[0]
 
@@ -516,9 +638,14 @@ class SparseConv3d(_SparseConvBase):
         self.dilation = dilation
         self.padding = (0 if kernel_size == stride else (kernel_size - 1) // 2) if padding is None else padding
 
-    def forward(self, x: SparseTensor) -> SparseTensor:
+    def forward(self, x: SparseTensor, out_key: Optional[CoordKey] = None) -> SparseTensor:
+        """``out_key``: for a submanifold conv, a subset of ``x``'s coordinates to compute only
+        (:meth:`SparseContext.restrict`; ``x`` must hold their neighbourhood)."""
         if self.stride == 1:
-            kmap, key = x.context.submanifold_map(x.coord_key, self.kernel_size, self.dilation), x.coord_key
+            key = x.coord_key if out_key is None else out_key
+            kmap = x.context.submanifold_map(x.coord_key, self.kernel_size, self.dilation, out_key=key)
+        elif out_key is not None:
+            raise ConfigError("restricted outputs are for submanifold convolutions only")
         else:
             kmap, key = x.context.downsample_map(x.coord_key, self.kernel_size, self.stride, self.padding)
         return self._convolve(x, kmap, key)
@@ -536,9 +663,11 @@ class SparseConvTranspose3d(_SparseConvBase):
         super().__init__(in_channels, out_channels, kernel_size, stride, bias,
                          in_channels * max(kernel_size // stride, 1) ** 3)
 
-    def forward(self, x: SparseTensor, target: Optional[SparseTensor] = None) -> SparseTensor:
-        kmap, key = x.context.upsample_map(x.coord_key, None if target is None else target.coord_key,
-                                           self.kernel_size, self.stride)
+    def forward(self, x: SparseTensor, target: Optional[SparseTensor | CoordKey] = None) -> SparseTensor:
+        """``target``: the fine tensor or coordinate key to land on (a subset of the fine coordinates:
+        only those voxels are computed)."""
+        target_key = target.coord_key if isinstance(target, SparseTensor) else target
+        kmap, key = x.context.upsample_map(x.coord_key, target_key, self.kernel_size, self.stride)
         return self._convolve(x, kmap, key)
 
 
