@@ -331,6 +331,73 @@ def test_label_boxes_bound_every_labelled_point_and_reach_proves_single_labels()
     assert 0.2 < single / len(rows) < 1  # the test proves one label for many queries, not for all
 
 
+def test_label_boxes_with_own_reach_prove_more_single_labels_and_miss_no_voter():
+    # each box reaches as far as its farthest-reaching point (low-confidence voters reach less):
+    # every label with a point within that point's own reach stays in range, and more queries
+    # get a single label than with one reach for all
+    from labelprop.builtin.propagator.cells import LabelBoxes, cell_plan
+
+    rng = np.random.default_rng(12)
+    grid, radius = 0.05, 0.25
+    ref, table = indexed_cloud(rng, 6000, grid)
+    xyz_t = ref[table.slots].T.copy()
+    labels = np.where(xyz_t[0] < 0, 0, 2) + (np.abs(xyz_t[0]) < 0.3) * rng.integers(0, 2, len(table))
+    labels[rng.random(len(table)) < 0.1] = -1
+    reach2 = rng.choice([radius ** 2, 0.1 ** 2, 0.05 ** 2], len(table)).astype(np.float32)
+    reach2[labels < 0] = -1.0
+    directory = table.directory()
+    boxes = LabelBoxes.of(directory, xyz_t, labels, reach2=reach2)
+    cell_of = np.repeat(np.arange(len(directory.cell_keys)), np.diff(directory.starts))
+    for u in rng.choice(len(directory.cell_keys), 300, replace=False):
+        rows = np.flatnonzero((cell_of == u) & (labels >= 0))
+        e = slice(boxes.entry_start[u], boxes.entry_start[u + 1])
+        for lab, r in zip(boxes.label[e], boxes.reach2[e]):
+            own = rows if e.stop - e.start == 1 else rows[labels[rows] == lab]
+            assert r == reach2[own].max()
+    queries = rng.uniform(-1.6, 1.6, (1500, 3)).astype(np.float32)
+    plan = cell_plan(table, grid, queries, radius)
+    groups = np.arange(len(plan.starts))
+    rows, lmin, lmax = boxes.reachable_range(plan, groups, queries.T.copy(), radius ** 2)
+    d2 = ((queries[rows, None, :].astype(np.float64) - xyz_t.T[None].astype(np.float64)) ** 2).sum(-1)
+    near = (d2 <= reach2[None, :].astype(np.float64) - 1e-6) & (labels[None, :] >= 0)
+    for j in range(len(rows)):
+        present = set(labels[near[j]].tolist())
+        assert all(lmin[j] <= p <= lmax[j] for p in present)
+    plain = LabelBoxes.of(directory, xyz_t, labels).reachable_range(plan, groups, queries.T.copy(), radius ** 2)
+    assert (lmin == lmax).sum() > (plain[1] == plain[2]).sum()
+
+
+def test_pruned_blocks_keep_every_candidate_in_reach_in_order():
+    from labelprop.builtin.propagator.cells import block_sq_dists, cell_plan, prune_block, radius_blocks
+
+    rng = np.random.default_rng(13)
+    grid, radius = 0.05, 0.25
+    ref, table = indexed_cloud(rng, 6000, grid)
+    xyz_t = ref[table.slots].T.copy()
+    r2 = rng.choice([radius ** 2, 0.1 ** 2, -1.0], len(table)).astype(np.float32)
+    queries = rng.uniform(-1.6, 1.6, (1500, 3)).astype(np.float32)
+    q_t = queries.T.copy()
+    seen = dropped = 0
+    for block in radius_blocks(table, grid, queries, radius, 20_000, plan=cell_plan(table, grid, queries, radius)):
+        full = block_sq_dists(block, q_t, xyz_t[:, block.cand]) <= r2[block.cand]  # (k, Cn) pairs in reach
+        owner = block.owner()
+        pruned, cand_t = prune_block(block, q_t, xyz_t[:, block.cand], r2[block.cand])
+        np.testing.assert_array_equal(cand_t, xyz_t[:, pruned.cand])
+        assert pruned.counts.sum() == len(pruned.cand)
+        # per sub-group, the kept candidates are an ordered subset holding every one in reach of a query
+        starts = np.concatenate([[0], np.cumsum(block.counts)])
+        kept_starts = np.concatenate([[0], np.cumsum(pruned.counts)])
+        for s in range(len(block.counts)):
+            mine = block.cand[starts[s]:starts[s + 1]]
+            kept = pruned.cand[kept_starts[s]:kept_starts[s + 1]]
+            assert np.isin(kept, mine).all() and (np.diff(np.searchsorted(mine, kept)) > 0).all()
+            needed = mine[full[:, owner == s].any(axis=0)]
+            assert np.isin(needed, kept).all()
+            seen += len(needed)
+            dropped += len(mine) - len(kept)
+    assert seen > 1000 and dropped > 1000  # the test checks many kept and many dropped candidates
+
+
 @pytest.mark.parametrize("k", [(5, 5, 5), (1, 1, 1), (4, 2, 1), (40, 40, 40), (3, 1, 7)])
 def test_cell_layout_keys_pack_cell_and_position(k):
     # keys are unique per voxel, sort by cell first, and lie in their cell's key range (what every

@@ -197,21 +197,25 @@ class LabelBoxes:
         lo, hi: ``(3, E)`` float32 a box holding the cell's points with that label (exactly
             their extent in a mixed cell, the extent of all the cell's points in a single-label
             cell; see :meth:`of`).
+        reach2: ``(E,)`` float32 the largest squared reach (prefilter radius) of the entry's points,
+            or None (every point reaches as far as the ``r2`` given to :meth:`reachable_range`).
     """
 
     entry_start: np.ndarray
     label: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
+    reach2: Optional[np.ndarray] = None
 
     @staticmethod
     def of(directory: "CellDirectory", xyz_t: np.ndarray, labels: np.ndarray,
            cell_range: Optional[Tuple[np.ndarray, np.ndarray]] = None,
-           cells: Optional[np.ndarray] = None) -> "LabelBoxes":
+           cells: Optional[np.ndarray] = None, reach2: Optional[np.ndarray] = None) -> "LabelBoxes":
         """Boxes from table-ordered ``xyz_t`` ``(3, M)`` float32 and ``labels`` ``(M,)`` int64
         (negative: not counted). ``cell_range``: :meth:`CellDirectory.label_range` of ``labels``,
         when already computed. ``cells``: ``(c,)`` sorted directory indices, the only cells that get
-        entries (the others get none); default all.
+        entries (the others get none); default all. ``reach2``: ``(M,)`` float32 each point's squared
+        reach (negative for points that cannot vote), reduced to the entries' :attr:`reach2`.
 
         A mixed cell's boxes are exactly its labels' extents. A single-label cell's box is the
         extent of *all* its points (unlabelled ones too): a box that holds more is still a bound,
@@ -229,6 +233,7 @@ class LabelBoxes:
         # single-label cells: min / max over [start, end) of each
         s_first, s_end = first[single], end[single]
         s_lo, s_hi = _segment_extents(xyz_t, s_first, s_end)
+        s_reach = _segment_extents(reach2[None, :], s_first, s_end)[1][0] if reach2 is not None else None
         # mixed cells (rare: ~2 % of the cells of a drive): labelled rows sorted by (cell, label)
         mixed = cells[has & ~single]
         m_first, m_count = directory.starts[mixed], directory.starts[mixed + 1] - directory.starts[mixed]
@@ -247,6 +252,10 @@ class LabelBoxes:
         mp = np.take(xyz_t, pos, axis=1, mode="clip")
         m_lo = np.minimum.reduceat(mp, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
         m_hi = np.maximum.reduceat(mp, runs, axis=1) if len(runs) else np.zeros((3, 0), np.float32)
+        m_reach = None
+        if reach2 is not None:
+            m_reach = (np.maximum.reduceat(np.take(reach2, pos, mode="clip"), runs) if len(runs)
+                       else np.zeros(0, np.float32))
         # entries in cell order: a single cell's one entry at its start, a mixed cell's in label order
         entry_start = np.zeros(len(per_cell) + 1, np.int64)
         np.cumsum(per_cell, out=entry_start[1:])
@@ -254,12 +263,17 @@ class LabelBoxes:
         label = np.empty(e, np.int64)
         lo = np.empty((3, e), np.float32)
         hi = np.empty((3, e), np.float32)
+        reach = np.empty(e, np.float32) if reach2 is not None else None
         at = entry_start[cells[single]]
         label[at], lo[:, at], hi[:, at] = cmax[cells[single]], s_lo, s_hi
+        if reach is not None:
+            reach[at] = s_reach
         if len(runs):
             at = entry_start[m_cell] + run_ranks(run_lengths(run_starts(m_cell), len(runs)))
             label[at], lo[:, at], hi[:, at] = mkey[runs] % width, m_lo, m_hi
-        return LabelBoxes(entry_start, label, lo, hi)
+            if reach is not None:
+                reach[at] = m_reach
+        return LabelBoxes(entry_start, label, lo, hi, reach)
 
     def reachable_range(self, plan: "CellPlan", groups: np.ndarray, queries_t: np.ndarray,
                         r2: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -269,7 +283,8 @@ class LabelBoxes:
             plan: the queries' :class:`CellPlan` on the same table.
             groups: ``(G,)`` int64 group indices of ``plan``.
             queries_t: ``(3, N)`` float32 query coordinates.
-            r2: squared reach (metres^2).
+            r2: squared reach (metres^2) of every point, or with :attr:`reach2` the cap of the
+                entries' own reach.
 
         Returns ``rows`` ``(n,)`` int64 the groups' queries, and per query the smallest and largest
         label ``(n,)`` int64 of the entries whose box is within reach (none: ``min = int64 max``,
@@ -293,7 +308,7 @@ class LabelBoxes:
         owner = np.repeat(np.arange(len(groups)), per_group)
         box = [(np.minimum.reduceat(q[ax], gfirst)[owner], np.maximum.reduceat(q[ax], gfirst)[owner])
                if len(rows) else (np.zeros(0, np.float32),) * 2 for ax in range(3)]
-        reach = self._within(ent, box, r2)
+        reach = self._within(ent, box, self._reach(ent, r2))
         ent, owner = ent[reach], owner[reach]
         g_min, g_max = self._label_range(ent, np.bincount(owner, minlength=len(groups)))
         lmin, lmax = np.repeat(g_min, gcount), np.repeat(g_max, gcount)
@@ -307,14 +322,20 @@ class LabelBoxes:
             ent_q = np.take(ent, expand_ranges(np.repeat(e_first[several], gcount[several]), per_q), mode="clip")
             at = np.repeat(sel, per_q)
             pts = [(np.take(q[ax], at, mode="clip"),) * 2 for ax in range(3)]
-            reach_q = self._within(ent_q, pts, r2)
+            reach_q = self._within(ent_q, pts, self._reach(ent_q, r2))
             lmin[sel], lmax[sel] = self._label_range(ent_q[reach_q], np.bincount(
                 np.repeat(np.arange(len(sel)), per_q)[reach_q], minlength=len(sel)))
         return rows, lmin, lmax
 
-    def _within(self, ent: np.ndarray, box, r2: np.float32) -> np.ndarray:
-        """``(p,)`` bool: entry box ``ent[i]`` within ``sqrt(r2)`` of box ``i`` (``box``: per axis
-        ``(lo, hi)`` ``(p,)`` float32; a point is a box with ``lo == hi``)."""
+    def _reach(self, ent: np.ndarray, r2: np.float32):
+        """The squared reach of entries ``ent``: their own (:attr:`reach2`, at most ``r2``), else ``r2``."""
+        if self.reach2 is None:
+            return r2
+        return np.minimum(np.take(self.reach2, ent, mode="clip"), r2)
+
+    def _within(self, ent: np.ndarray, box, r2) -> np.ndarray:
+        """``(p,)`` bool: entry box ``ent[i]`` within ``sqrt(r2)`` (a scalar, or ``(p,)`` per entry) of
+        box ``i`` (``box``: per axis ``(lo, hi)`` ``(p,)`` float32; a point is a box with ``lo == hi``)."""
         d2 = None
         for ax, (lo, hi) in enumerate(box):
             gap = np.maximum(np.take(self.lo[ax], ent, mode="clip") - hi, lo - np.take(self.hi[ax], ent, mode="clip"))
@@ -486,3 +507,34 @@ def block_sq_dists(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray) 
         else:
             d2 += diff
     return d2
+
+
+def prune_block(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray, r2_c: np.ndarray) -> Tuple[CellBlock, np.ndarray]:
+    """The block without the candidates that reach none of their sub-group's queries, and the kept
+    candidates' coordinates ``(3, Cn')`` float32.
+
+    A candidate of sub-group ``s`` is kept when its squared distance to the bounding box of the
+    sub-group's queries is at most its own squared radius ``r2_c`` ``(Cn,)`` float32 (candidates
+    that cannot vote have ``r2_c < 0`` and go). The box distance is computed with the float32
+    operations of :func:`block_sq_dists` in the same order (per axis ``max(lo - c, c - hi, 0)``,
+    squared, summed x, y, z); rounding is monotone, so it never exceeds the distance to any query
+    in the box: every pair with ``d^2 <= r2`` keeps its candidate, in the same order.
+    ``cand_t``: the block's candidate coordinates ``(3, Cn)`` float32."""
+    bd2 = None
+    for ax in range(3):
+        q = queries_t[ax][block.rows]  # (k, s)
+        gap = np.repeat(q.min(axis=0), block.counts)  # lo, per candidate
+        gap -= cand_t[ax]
+        over = np.repeat(q.max(axis=0), block.counts)  # hi
+        np.subtract(cand_t[ax], over, out=over)
+        np.maximum(gap, over, out=gap)
+        np.maximum(gap, 0, out=gap)
+        gap *= gap
+        bd2 = gap if bd2 is None else np.add(bd2, gap, out=bd2)
+    keep = bd2 <= r2_c
+    kept = np.zeros(len(keep) + 1, np.int64)
+    np.cumsum(keep, out=kept[1:])  # kept[j]: candidates kept among the first j
+    bounds = np.zeros(len(block.counts) + 1, np.int64)
+    np.cumsum(block.counts, out=bounds[1:])
+    counts = np.diff(kept[bounds])
+    return CellBlock(block.rows, block.cand[keep], counts), cand_t[:, keep]

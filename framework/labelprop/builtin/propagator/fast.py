@@ -8,12 +8,13 @@ How: the reference is read in the order of a key table of cells at least the vot
 radius ``d^2 < d_p^2 ln(c_i / min_weight)`` (widened by a rounding margin; the exact float32 test
 ``w > min_weight`` decides). With ``confidence="sum"`` each query first gets the range of voter labels
 that may reach it: its group's 27-cell label range, or, where that holds several labels, the per-cell,
-per-label boxes within the radius (:class:`~.cells.LabelBoxes`). A first pass then resolves the
+per-label boxes within their own voters' reach (:class:`~.cells.LabelBoxes`). A first pass then resolves the
 queries with a single label ``L`` in reach and ``ceil(1 / min_weight)`` votes that pass for sure among
 the 4 table entries next to their voxel key: their result is ``L`` with confidence ``min(sum, 1) = 1``,
 exactly what the full vote gives (no voter in reach: unlabelled, as the vote leaves it). The other
-queries go through the full 27-cell blocks (:func:`~.cells.radius_blocks`) and a per-row ``bincount``
-vote. With ``workers > 1`` a frame is split over processes (:mod:`.parts`).
+queries go through the full 27-cell blocks (:func:`~.cells.radius_blocks`), whose candidates out of reach
+of their sub-group's bounding box are dropped first (:func:`~.cells.prune_block`), and a per-row
+``bincount`` vote. With ``workers > 1`` a frame is split over processes (:mod:`.parts`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ from typing import Dict, Optional
 import numpy as np
 
 from labelprop.builtin.propagator.cells import (
-    CellBlock, CellDirectory, CellLabelRanges, CellPlan, LabelBoxes, block_sq_dists, cell_plan, radius_blocks,
+    CellBlock, CellDirectory, CellLabelRanges, CellPlan, LabelBoxes, block_sq_dists, cell_plan, prune_block,
+    radius_blocks,
 )
 from labelprop.builtin.propagator.vote import RadiusVote
 from labelprop.errors import ConfigError
@@ -287,8 +289,10 @@ class RadiusVotePropagator(RadiusVote):
         mixed = np.flatnonzero((plan.label_max >= 0) & (plan.label_min != plan.label_max))
         if len(mixed):
             directory = table.directory()
+            # each box reaches as far as its farthest-reaching voter (the prefilter radii r2, which hold
+            # their float32 margin): low-confidence voters reach less than the radius
             boxes = LabelBoxes.of(directory, voters.xyz_t, voters.voter_labels, cell_range,
-                                  cells=plan.cells_of(mixed, len(directory.cell_keys)))
+                                  cells=plan.cells_of(mixed, len(directory.cell_keys)), reach2=voters.r2)
             # the reach of any vote (the prefilter radii are capped at radius^2), with a float32 margin
             reach = self.radius * self.radius * (1 + 1e-4) + 1e-6
             rows, lmin, lmax = boxes.reachable_range(plan, mixed, q_t, reach)
@@ -457,9 +461,13 @@ class _Job:
     def resolve_uniform(self, block: CellBlock, d2: np.ndarray, uniform: np.ndarray) -> np.ndarray:
         """The uniform-label shortcut on a block: ``(k, s)`` bool, the rows of the block set in
         ``uniform`` ``(k, s)`` with at least ``sure_votes`` sure votes (d^2 <= r2_in) among the block's
-        candidates (``d2`` ``(k, Cn)``), settled by :meth:`settle_uniform`."""
-        seg = offsets_of(block.counts)
-        sure = np.add.reduceat(d2 <= np.take(self.voters.r2_in, block.cand, mode="clip")[None, :], seg, axis=1, dtype=np.int32)
+        candidates (``d2`` ``(k, Cn)``), settled by :meth:`settle_uniform`. Sub-groups without candidates
+        (all pruned) have no sure vote."""
+        filled = block.counts > 0
+        sure = np.zeros(block.rows.shape, np.int32)
+        if filled.any():  # reduceat over the non-empty segments only (an empty one would read its neighbour)
+            sure[:, filled] = np.add.reduceat(d2 <= np.take(self.voters.r2_in, block.cand, mode="clip")[None, :],
+                                              offsets_of(block.counts)[filled], axis=1, dtype=np.int32)
         resolved = uniform & (sure >= self.prop.sure_votes)
         self.settle_uniform(block.rows[resolved])
         return resolved
@@ -472,8 +480,12 @@ class _Job:
         neg_scale = np.float32(-1.0 / (p.d_p * p.d_p))
         kernel = np.exp if p.kernel == "exp" else np.exp2
         mw = np.float32(p.min_weight)
+        # most candidates of the 27 cells reach no query of their sub-group (their radii are smaller
+        # than the cells when their confidence is below 1): drop them before the (k, Cn) distances
+        block, cand_t = prune_block(block, self.q_t, np.take(v.xyz_t, block.cand, axis=1, mode="clip"),
+                                    np.take(v.r2, block.cand, mode="clip"))
         cand = block.cand
-        d2 = block_sq_dists(block, self.q_t, np.take(v.xyz_t, cand, axis=1, mode="clip"))  # (k, Cn)
+        d2 = block_sq_dists(block, self.q_t, cand_t)  # (k, Cn)
         r2_c = np.take(v.r2, cand, mode="clip")
         conf_c = np.take(v.conf, cand, mode="clip")
         # (Cn,) sub-group * C + label; candidates that cannot vote (label -1) have r2 < 0 and are never read
