@@ -268,6 +268,16 @@ def test_plan_label_range_and_block_candidates():
             seen += 1
     assert seen > 100
 
+def half_space_labels(rng, n: int, grid: float = 0.05):
+    """An indexed cloud labelled by half-space (so many cells hold one label), with a mixed band and
+    unlabelled points: (table-ordered xyz (3, M), labels (M,), table)."""
+    ref, table = indexed_cloud(rng, n, grid)
+    xyz_t = ref[table.slots].T.copy()
+    labels = np.where(xyz_t[0] < 0, 0, 2) + (np.abs(xyz_t[0]) < 0.3) * rng.integers(0, 2, len(table))
+    labels[rng.random(len(table)) < 0.1] = -1
+    return xyz_t, labels, table
+
+
 def test_label_boxes_bound_every_labelled_point_and_reach_proves_single_labels():
     # boxes: one per (cell, label) with exactly that label's points' extent; reach: every label with a
     # point within the radius is in [min, max], so min == max proves a single label (the propagator's
@@ -276,11 +286,7 @@ def test_label_boxes_bound_every_labelled_point_and_reach_proves_single_labels()
 
     rng = np.random.default_rng(11)
     grid, radius = 0.05, 0.25
-    ref, table = indexed_cloud(rng, 6000, grid)
-    xyz_t = ref[table.slots].T.copy()
-    # labels by half-space (so many cells are single-label), a mixed band, and unlabelled points
-    labels = np.where(xyz_t[0] < 0, 0, 2) + (np.abs(xyz_t[0]) < 0.3) * rng.integers(0, 2, len(table))
-    labels[rng.random(len(table)) < 0.1] = -1
+    xyz_t, labels, table = half_space_labels(rng, 6000, grid)
     directory = table.directory()
     boxes = LabelBoxes.of(directory, xyz_t, labels)
     cell_of = np.repeat(np.arange(len(directory.cell_keys)), np.diff(directory.starts))
@@ -339,10 +345,7 @@ def test_label_boxes_with_own_reach_prove_more_single_labels_and_miss_no_voter()
 
     rng = np.random.default_rng(12)
     grid, radius = 0.05, 0.25
-    ref, table = indexed_cloud(rng, 6000, grid)
-    xyz_t = ref[table.slots].T.copy()
-    labels = np.where(xyz_t[0] < 0, 0, 2) + (np.abs(xyz_t[0]) < 0.3) * rng.integers(0, 2, len(table))
-    labels[rng.random(len(table)) < 0.1] = -1
+    xyz_t, labels, table = half_space_labels(rng, 6000, grid)
     reach2 = rng.choice([radius ** 2, 0.1 ** 2, 0.05 ** 2], len(table)).astype(np.float32)
     reach2[labels < 0] = -1.0
     directory = table.directory()
