@@ -312,28 +312,64 @@ def _check_margin(keys: Tensor, layout: KeyLayout, reach: int) -> None:
         )
 
 
-def _build_submanifold(keys: Tensor, layout: KeyLayout, kernel_size: int, dilation: int) -> KernelMap:
-    """Pairs ``(j, i)`` with ``keys[j] == keys[i] + delta_k`` for every non-centre offset ``k``."""
+def submanifold_map_reference(keys: Tensor, layout: KeyLayout, kernel_size: int, dilation: int) -> KernelMap:
+    """The plain submanifold map: one search per offset (the tests hold :func:`_build_submanifold` to it)."""
     n = keys.numel()
     offsets = kernel_offsets(kernel_size, dilation)
     centre = len(offsets) // 2
     _check_margin(keys, layout, (kernel_size // 2) * dilation)
-    ins: List[Tensor] = []
-    outs: List[Tensor] = []
-    ptr = [0]
-    volume = len(offsets)
     found: Dict[int, Tuple[Tensor, Tensor]] = {}
     for k, (dx, dy, dz) in enumerate(offsets[:centre]):
         if n == 0:
             break
         q = keys + layout.delta(dx, dy, dz)
         pos = torch.searchsorted(keys, q).clamp_(max=n - 1)
-        hit = keys[pos] == q
-        out = hit.nonzero().squeeze(1)
-        src = pos[out]  # sorted too: keys and queries are both increasing
-        found[k] = (src, out)
-        # the map is symmetric: i sees j at offset d  <=>  j sees i at -d (index volume - 1 - k)
-        found[volume - 1 - k] = (out, src)
+        out = (keys[pos] == q).nonzero().squeeze(1)
+        found[k] = (pos[out], out)
+        found[len(offsets) - 1 - k] = (out, pos[out])  # i sees j at d  <=>  j sees i at -d
+    return _pairs_to_map(found, len(offsets), n, centre, keys.device)
+
+
+def _build_submanifold(keys: Tensor, layout: KeyLayout, kernel_size: int, dilation: int) -> KernelMap:
+    """Pairs ``(j, i)`` with ``keys[j] == keys[i] + delta_k`` for every non-centre offset ``k``: the map
+    of :func:`submanifold_map_reference`, with one search per ``(dx, dy)`` column instead of one per
+    offset. Keys are sorted and ``dz`` is their lowest field, so the keys ``base + dz`` of one column
+    (``dz = -r .. r`` in steps of ``dilation``) lie at or after the position of the lowest one:
+    each is found by testing the position after the previous hit (with ``dilation`` 1; larger steps
+    search each offset)."""
+    n = keys.numel()
+    offsets = kernel_offsets(kernel_size, dilation)
+    centre = len(offsets) // 2
+    if dilation != 1:
+        return submanifold_map_reference(keys, layout, kernel_size, dilation)
+    _check_margin(keys, layout, kernel_size // 2)
+    found: Dict[int, Tuple[Tensor, Tensor]] = {}
+    side = kernel_size  # offsets per (dx, dy) column, dz fastest
+    padded = torch.cat([keys, keys.new_full((side,), -1)])  # reads past the end find no key
+    for first in range(0, centre, side):
+        if n == 0:
+            break
+        dx, dy, dz0 = offsets[first]
+        base = keys + layout.delta(dx, dy, dz0)
+        pos = torch.searchsorted(keys, base)
+        for j in range(side):  # the centre column (0, 0) stops at the centre: its dz > 0 are the mirror
+            k = first + j
+            if k >= centre:
+                break
+            hit = padded.index_select(0, pos) == base + j
+            out = hit.nonzero().squeeze(1)
+            src = pos[out]
+            found[k] = (src, out)
+            found[len(offsets) - 1 - k] = (out, src)
+            pos = pos + hit  # the next key of the column is at or after the position after a hit
+    return _pairs_to_map(found, len(offsets), n, centre, keys.device)
+
+
+def _pairs_to_map(found: Dict[int, Tuple[Tensor, Tensor]], volume: int, n: int, centre: int, device) -> KernelMap:
+    """A submanifold :class:`KernelMap` from ``(in, out)`` pairs per offset (missing offsets: none)."""
+    ins: List[Tensor] = []
+    outs: List[Tensor] = []
+    ptr = [0]
     for k in range(volume):
         if k in found:
             ins.append(found[k][0])
@@ -341,7 +377,7 @@ def _build_submanifold(keys: Tensor, layout: KeyLayout, kernel_size: int, dilati
             ptr.append(ptr[-1] + found[k][0].numel())
         else:
             ptr.append(ptr[-1])
-    empty = torch.zeros(0, dtype=torch.int64, device=keys.device)
+    empty = torch.zeros(0, dtype=torch.int64, device=device)
     return KernelMap(
         in_idx=torch.cat(ins) if ins else empty, out_idx=torch.cat(outs) if outs else empty,
         ptr=tuple(ptr), num_in=n, num_out=n, identity=centre,

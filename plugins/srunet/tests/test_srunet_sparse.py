@@ -155,3 +155,17 @@ def test_kernel_maps_are_cached_per_scale() -> None:
     assert x.context.submanifold_map(x.coord_key, 3) is a
     assert x.context.submanifold_map(x.coord_key, 5) is not a
     assert a.num_pairs >= len(x)  # at least the centre
+
+
+@pytest.mark.parametrize("kernel,dilation,seed", [(3, 1, 0), (5, 1, 1), (3, 2, 2), (1, 1, 3), (3, 1, 4)])
+def test_submanifold_map_equals_the_per_offset_search(kernel: int, dilation: int, seed: int) -> None:
+    """One search per (dx, dy) column gives the plain per-offset map, pair for pair and in order."""
+    x = random_tensor(seed=seed, channels=1, count=900 if seed != 4 else 0)
+    if seed == 4:  # no voxel at all
+        assert len(x) == 0
+    fast = sp._build_submanifold(x.keys, x.context.layout, kernel, dilation)
+    plain = sp.submanifold_map_reference(x.keys, x.context.layout, kernel, dilation)
+    assert fast.ptr == plain.ptr and fast.identity == plain.identity
+    assert torch.equal(fast.in_idx, plain.in_idx) and torch.equal(fast.out_idx, plain.out_idx)
+    if len(x) and kernel > 1:
+        assert fast.ptr[-1] > len(x)  # the clouds are dense enough for many neighbours
