@@ -151,12 +151,13 @@ class KernelMap:
         ``in_rank``: ``(num_in,)`` int64 the row of each input in the restricted input (-1 outside;
         None: the whole input). The restricted input must hold every input the kept pairs read.
         """
-        keep = out_rank.index_select(0, self.out_idx) >= 0
-        in_idx = self.in_idx[keep]
-        out_idx = out_rank.index_select(0, self.out_idx[keep])
-        kept = torch.zeros(keep.numel() + 1, dtype=torch.int64, device=keep.device)
-        torch.cumsum(keep, 0, out=kept[1:])  # kept[j]: pairs kept among the first j
-        ptr = (0, *kept.index_select(0, torch.tensor(self.ptr[1:], device=keep.device)).tolist())
+        rank = out_rank.index_select(0, self.out_idx)
+        kept = (rank >= 0).nonzero().squeeze(1)  # ascending: the kept pairs in their order
+        in_idx = self.in_idx.index_select(0, kept)
+        out_idx = rank.index_select(0, kept)
+        # the offsets' segments end where their last pair would be among the kept positions
+        bounds = torch.tensor(self.ptr[1:], dtype=torch.int64, device=kept.device)
+        ptr = (0, *torch.searchsorted(kept, bounds).tolist())
         ident = None
         num_in = self.num_in
         if in_rank is not None:
