@@ -19,6 +19,7 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable, Dict, Iterator, List, Optional
 
+from labelprop.allocator import keep_freed_memory
 from labelprop.apps.preflight import AppSpec, _ddp_child, guard_run_dir, preflight
 from labelprop.errors import LabelpropError, PluginError
 from labelprop.io.atomic import write_text as atomic_write_text
@@ -119,7 +120,8 @@ def run_app(config_name: str, task: Callable[[Any, Registry], Optional[Dict[str,
             spec: Optional[AppSpec] = None) -> None:
     """Run ``task(cfg, registry)`` as the Hydra app ``labelprop-<spec.name>`` on ``conf/<config_name>.yaml``.
 
-    Before Hydra runs: plugins are discovered (and their config nodes stored), the overrides are
+    Before Hydra runs: freed memory stays in the process (:func:`labelprop.allocator.keep_freed_memory`),
+    plugins are discovered (and their config nodes stored), the overrides are
     composed once and the run dir checked (:func:`labelprop.apps.preflight.preflight`), so a bad
     override or an unusable run dir fails in one line before any folder is made. In the job: an
     earlier run's outputs in the run dir are refused (or removed with ``overwrite=true``), the
@@ -129,6 +131,7 @@ def run_app(config_name: str, task: Callable[[Any, Registry], Optional[Dict[str,
     """
     spec = spec or AppSpec(config_name)
     debug = strip_debug_flag(sys.argv)
+    keep_freed_memory()  # frames reuse their large temporaries instead of faulting them in again
     # the default run dir's name (conf/*.yaml: ${oc.env:LABELPROP_RUN_STAMP}); an environment variable so
     # that a launcher's worker processes (joblib, ...) resolve the sweep dir of this run, not their own
     os.environ[RUN_STAMP_VARIABLE] = make_run_stamp()
