@@ -46,6 +46,10 @@ ADJACENT = ((-1, 0), (-2, 1))
 ``_Job.sure_pass``): the nearest first, the next ones only for the queries still open."""
 
 
+PRUNE_MIN_ROWS = 5
+"""Blocks of at least this many query rows drop their unreachable candidates first (:func:`prune_block`)."""
+
+
 @register("propagator", "radius_vote")
 class RadiusVotePropagator(RadiusVote):
     """Args:
@@ -481,9 +485,11 @@ class _Job:
         kernel = np.exp if p.kernel == "exp" else np.exp2
         mw = np.float32(p.min_weight)
         # most candidates of the 27 cells reach no query of their sub-group (their radii are smaller
-        # than the cells when their confidence is below 1): drop them before the (k, Cn) distances
-        block, cand_t = prune_block(block, self.q_t, np.take(v.xyz_t, block.cand, axis=1, mode="clip"),
-                                    np.take(v.r2, block.cand, mode="clip"))
+        # than the cells when their confidence is below 1): drop them before the (k, Cn) distances,
+        # where the k rows cost more than the pruning's ~7 passes per axis
+        cand_t = np.take(v.xyz_t, block.cand, axis=1, mode="clip")
+        if block.rows.shape[0] >= PRUNE_MIN_ROWS:
+            block, cand_t = prune_block(block, self.q_t, cand_t, np.take(v.r2, block.cand, mode="clip"))
         cand = block.cand
         d2 = block_sq_dists(block, self.q_t, cand_t)  # (k, Cn)
         r2_c = np.take(v.r2, cand, mode="clip")
