@@ -46,7 +46,7 @@ ADJACENT = ((-1, 0), (-2, 1))
 ``_Job.sure_pass``): the nearest first, the next ones only for the queries still open."""
 
 
-PRUNE_MIN_ROWS = 5
+PRUNE_MIN_ROWS = 3
 """Blocks of at least this many query rows drop their unreachable candidates first (:func:`prune_block`)."""
 
 
