@@ -69,6 +69,9 @@ def test_keys_and_consistent_figures(figures):
     text = bench.summary(fig)
     for name, m in fig["methods"].items():
         assert f"{name:<13s} {m['hz']:6.2f}" in text
+    # the machine's speed around the methods, as in the geometric suite
+    assert fig["calibration_ms"]["start"] > 0 and fig["calibration_ms"]["end"] > 0
+    assert f"{fig['calibration_ms']['start']:.1f} ms before the methods" in text
 
 
 def test_propagation_shrinks_the_network_input(figures):

@@ -23,7 +23,8 @@ paper's rule can propagate from them.
 
 The odometry stages are timed apart, on the same scans (``odometry``): the dataset poses and
 KISS-ICP, with KISS-ICP's translation error against the dataset poses (anchored at the first scan's
-pose) and its frame-to-frame motion's error against theirs.
+pose) and its frame-to-frame motion's error against theirs. ``calibration_ms`` times the geometric
+suite's fixed numpy workload before and after the methods: a shared machine's slowdown shows there.
 """
 
 from __future__ import annotations
@@ -432,6 +433,9 @@ def run(
     }
     import torch
 
+    from labelprop.bench.geometric import calibration_ms
+
+    figures["calibration_ms"] = {"start": calibration_ms()}
     with torch_threads(threads):
         figures["torch_threads"] = torch.get_num_threads()
         for name in odometry:
@@ -441,6 +445,7 @@ def run(
             log.info("pipeline bench: %s (%s, checkpoint %s) over %d frames", method, segmenter, ckpt or "none", frames)
             figures["methods"][method] = run_method(method, root, frames, warm, [*common, *overrides],
                                                     {"device": device, "checkpoint": ckpt})
+    figures["calibration_ms"]["end"] = calibration_ms()
     out.mkdir(parents=True, exist_ok=True)
     (out / "pipeline.json").write_text(json.dumps(figures, indent=2))
     log.info("\n%s", summary(figures))
@@ -476,4 +481,8 @@ def summary(figures: Dict[str, object]) -> str:
         if "step_translation_error_m_median" in o:
             err += f", frame-to-frame {o['step_translation_error_m_median']:.3f} m"
         lines.append(f"  odometry {name}: {o['ms_median']:.1f} ms per scan{err}")
+    cal = figures.get("calibration_ms") or {}
+    if "start" in cal and "end" in cal:
+        lines.append(f"  machine check: a fixed numpy workload took {cal['start']:.1f} ms before the methods and "
+                     f"{cal['end']:.1f} ms after (the geometric suite's; runs compare fairly when these agree)")
     return "\n".join(lines)
