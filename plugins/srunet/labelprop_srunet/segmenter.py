@@ -180,14 +180,14 @@ class SRUNetSegmenter(NetworkSegmenter):
 
     def _voxelize(self, batch: PointSetBatch, lengths: np.ndarray) -> VoxelBatch:
         points = np.asarray(batch.points)
-        bad = ~np.isfinite(points).all(axis=1)
-        if bad.any():
-            raise DataError(f"srunet: {int(bad.sum())} of {len(points)} points have non-finite coordinates; "
+        if not np.isfinite(points).all():  # one flat test; rows are counted only for the message
+            bad = int((~np.isfinite(points).all(axis=1)).sum())
+            raise DataError(f"srunet: {bad} of {len(points)} points have non-finite coordinates; "
                             "drop them before segmentation")
         feats = input_features(batch, self.features)
-        bad = ~np.isfinite(feats).all(axis=1)
-        if bad.any():
-            raise DataError(f"srunet: {int(bad.sum())} of {len(points)} points have non-finite {self.features} "
+        if not np.isfinite(feats).all():
+            bad = int((~np.isfinite(feats).all(axis=1)).sum())
+            raise DataError(f"srunet: {bad} of {len(points)} points have non-finite {self.features} "
                             "features (intensity NaN/inf); clean or drop them")
         return voxelize(points, lengths, feats, self.voxel_size, self.margin)
 
@@ -214,7 +214,7 @@ class SRUNetSegmenter(NetworkSegmenter):
 SRUNetSmallSegmenter = preset(
     SRUNetSegmenter, "segmenter", "srunet_small", "SRUNetSmallSegmenter",
     doc="A narrow MinkUNet14-style preset on 15 cm voxels for CPU runs and demos (same args as ``srunet``): "
-        "a frame's densified clusters (~0.8 M points) in about a second on 2 cores (docs/performance.md).",
+        "sized for a whole 3DLabelProp frame on 2 CPU cores (figures: docs/performance.md, \"Whole frame\").",
     planes=(16, 32, 64, 64, 64, 64, 48, 48), depth=14, init_dim=16, stem_kernel=3, voxel_size=0.15,
     merge_sets=True,
 )
