@@ -176,12 +176,14 @@ class MinkUNet(nn.Module):
         stride = 1
         for i in reversed(range(len(self.dec))):
             key = (stride, "")
+            total = ctx.keys[key].numel()
+            if need.numel() > self.max_restricted_share * total:
+                break  # the neighbourhoods below only grow the set
             sets = []
             for j in reversed(range(len(self.dec[i]))):
                 mid = ctx.neighbourhood(key, need, 3)
                 sets.append((need, mid))
                 need = ctx.neighbourhood(key, mid, 3)
-            total = ctx.keys[key].numel()
             if need.numel() > self.max_restricted_share * total:
                 break
             tag = f"scored{i}"
