@@ -215,7 +215,7 @@ class RadiusVotePropagator(RadiusVote):
         if len(bad) and lab is labels:
             lab = labels.copy()  # never the reference's own labels
         lab[bad] = -1
-        return _Voters(xyz, r2, r2_in, lab, conf)
+        return _Voters(xyz, r2, r2_in, lab, conf, full_reach=other is not None)
 
     def propagate(self, reference: ReferenceCloud, points: np.ndarray) -> Propagation:
         """``points`` ``(N, 3)`` float32 world frame -> labels ``(N,)`` int64, confidences ``(N,)`` float32.
@@ -296,7 +296,8 @@ class RadiusVotePropagator(RadiusVote):
             # each box reaches as far as its farthest-reaching voter (the prefilter radii r2, which hold
             # their float32 margin): low-confidence voters reach less than the radius
             boxes = LabelBoxes.of(directory, voters.xyz_t, voters.voter_labels, cell_range,
-                                  cells=plan.cells_of(mixed, len(directory.cell_keys)), reach2=voters.r2)
+                                  cells=plan.cells_of(mixed, len(directory.cell_keys)),
+                                  reach2=None if voters.full_reach else voters.r2)
             # the reach of any vote (the prefilter radii are capped at radius^2), with a float32 margin
             reach = self.radius * self.radius * (1 + 1e-4) + 1e-6
             rows, lmin, lmax = boxes.reachable_range(plan, mixed, q_t, reach)
@@ -369,7 +370,9 @@ class _Voters:
     rounding margin and capped at the search radius (-1 for points that cannot
     vote: unknown label, ``c <= min_weight``); ``r2_in (M,) float32``: the squared
     distance within which its vote passes for sure (-1 likewise); ``voter_labels (M,)
-    int64`` (-1 where invalid); ``conf (M,) float32``.
+    int64`` (-1 where invalid); ``conf (M,) float32``. ``full_reach``: most voters have confidence 1
+    and reach the whole radius (the oracle's labels, sure votes): then pruning candidates by their own
+    reach (:func:`~.cells.prune_block`, the label boxes' ``reach2``) costs more than it drops.
     """
 
     xyz_t: np.ndarray
@@ -377,6 +380,7 @@ class _Voters:
     r2_in: np.ndarray
     voter_labels: np.ndarray
     conf: np.ndarray
+    full_reach: bool = False
 
 
 @dataclass
@@ -488,7 +492,7 @@ class _Job:
         # than the cells when their confidence is below 1): drop them before the (k, Cn) distances,
         # where the k rows cost more than the pruning's ~7 passes per axis
         cand_t = np.take(v.xyz_t, block.cand, axis=1, mode="clip")
-        if block.rows.shape[0] >= PRUNE_MIN_ROWS:
+        if block.rows.shape[0] >= PRUNE_MIN_ROWS and not v.full_reach:
             block, cand_t = prune_block(block, self.q_t, cand_t, np.take(v.r2, block.cand, mode="clip"))
         cand = block.cand
         d2 = block_sq_dists(block, self.q_t, cand_t)  # (k, Cn)

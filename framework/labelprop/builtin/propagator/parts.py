@@ -78,7 +78,8 @@ def propagate_parts(prop: "RadiusVotePropagator", table: KeyTable, grid: float, 
         params = {k: getattr(prop, k) for k in ("d_p", "search_voxel", "min_weight", "kernel", "confidence",
                                                  "hash_cell", "max_pairs")}
         task = dict(params=params, layout=table.layout.k, grid=grid, table_size=len(table),
-                    label_set=prop.context.label_set, cells=cells, found=found, located=located)
+                    label_set=prop.context.label_set, cells=cells, found=found, located=located,
+                    full_reach=voters.full_reach)
         with prop._pool.run(solve_part, sh, parts, **task) as pending:
             solve_part(sh.views(), {"owner": prop}, 0, parts, lap=lap, **task)
             t0 = time.perf_counter()
@@ -145,13 +146,13 @@ def part_rows(keys: np.ndarray, sub_bits: int, part: int, parts: int) -> np.ndar
 
 def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int, params: Dict, layout, grid: float,
                table_size: int, label_set, cells: int, found: int, located: bool = True,
-               lap: Optional["_Laps"] = None) -> int:
+               full_reach: bool = False, lap: Optional["_Laps"] = None) -> int:
     """One part of a split frame (see :func:`propagate_parts`): in a worker, or in
     the owner for part 0 (``state["owner"]``: the owner's propagator). ``cells``: the used length of
     the shared cell directory; ``found``: of the lookup arrays (the scan's finite points);
     ``located``: the lookup's table positions are known, else the part finds those of its queries
-    in the shared table keys and writes them (and the hits) into the lookup arrays. Returns the
-    part's query count."""
+    in the shared table keys and writes them (and the hits) into the lookup arrays;
+    ``full_reach``: the owner's :attr:`_Voters.full_reach`. Returns the part's query count."""
     from labelprop.builtin.propagator.fast import RadiusVotePropagator, _Laps, _TableView, _Voters, solve_queries
 
     prop = state.get("owner")
@@ -164,7 +165,7 @@ def solve_part(arrays: Dict[str, np.ndarray], state: Dict, part: int, parts: int
         prop = state["prop"]
     directory = CellDirectory(arrays["cell_keys"][:cells], arrays["starts"][:cells + 1])
     table = _TableView(CellLayout(tuple(layout)), directory, table_size)
-    voters = _Voters(arrays["xyz_t"], arrays["r2"], arrays["r2_in"], arrays["voter_labels"], arrays["conf"])
+    voters = _Voters(arrays["xyz_t"], arrays["r2"], arrays["r2_in"], arrays["voter_labels"], arrays["conf"], full_reach)
     keys = arrays["lk_keys"][:found]
     sel = part_rows(keys, sum(table.layout.sub_bits), part, parts)
     out = Propagation(labels=arrays["out_labels"], confidences=arrays["out_conf"])
