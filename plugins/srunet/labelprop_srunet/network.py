@@ -15,8 +15,6 @@ from __future__ import annotations
 
 from typing import List, Optional, Sequence, Tuple
 
-import torch
-
 from torch import Tensor, nn
 
 from labelprop.errors import ConfigError
@@ -181,9 +179,10 @@ class MinkUNet(nn.Module):
                 break  # the neighbourhoods below only grow the set
             sets = []
             for j in reversed(range(len(self.dec[i]))):
-                mid = ctx.neighbourhood(key, need, 3)
+                block = self.dec[i][j]
+                mid = ctx.neighbourhood(key, need, block.conv2.kernel_size)
                 sets.append((need, mid))
-                need = ctx.neighbourhood(key, mid, 3)
+                need = ctx.neighbourhood(key, mid, block.conv1.kernel_size)
             if need.numel() > self.max_restricted_share * total:
                 break
             tag = f"scored{i}"
