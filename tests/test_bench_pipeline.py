@@ -69,6 +69,12 @@ def test_keys_and_consistent_figures(figures):
     text = bench.summary(fig)
     for name, m in fig["methods"].items():
         assert f"{name:<13s} {m['hz']:6.2f}" in text
+    # the picture beside the figures: one bar group per stage and the frame, a legend row per method
+    from labelprop.viz import read_png
+
+    img = read_png(root / "out" / "pipeline.png")
+    assert img.ndim == 3 and img.shape[2] == 3 and img.shape[1] > 300
+    np.testing.assert_array_equal(img, bench.chart(fig))
     # the machine's speed around the methods, as in the geometric suite
     assert fig["calibration_ms"]["start"] > 0 and fig["calibration_ms"]["end"] > 0
     assert f"{fig['calibration_ms']['start']:.1f} ms before the methods" in text

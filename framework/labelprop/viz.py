@@ -236,7 +236,7 @@ def bar_chart(groups: Sequence[str], series: Sequence[str], values: np.ndarray, 
     top = max(float(top), 1e-9)
     n_s, n_g = values.shape
     group_w = max(n_s * bar_width + 24, 12 * max((len(g) for g in groups), default=1) + 16)
-    left, right, legend_h = 56, 16, 18 * n_s + 8
+    left, right, legend_h = 56, 16, 18 * n_s + (18 if y_label else 8)  # the axis label below the legend
     head = 34 if title else 8
     width = max(left + n_g * group_w + right, left + 12 * max((len(s) for s in series), default=1) + 40)
     height = head + legend_h + plot_height + 44
@@ -258,7 +258,7 @@ def bar_chart(groups: Sequence[str], series: Sequence[str], values: np.ndarray, 
         draw_text(img, f"{tick:g}", left - 8, y - 7, (80, 80, 80), 2, "right")
         tick += step
     if y_label:
-        draw_text(img, y_label, 4, head + legend_h - 16, (80, 80, 80), 1)
+        draw_text(img, y_label, 4, head + legend_h - 12, (80, 80, 80), 1)
     for g, name in enumerate(groups):
         x0 = left + 12 + g * group_w + (group_w - 24 - n_s * bar_width) // 2
         for i in range(n_s):

@@ -25,6 +25,8 @@ The odometry stages are timed apart, on the same scans (``odometry``): the datas
 KISS-ICP, with KISS-ICP's translation error against the dataset poses (anchored at the first scan's
 pose) and its frame-to-frame motion's error against theirs. ``calibration_ms`` times the geometric
 suite's fixed numpy workload before and after the methods: a shared machine's slowdown shows there.
+``pipeline.png`` beside ``pipeline.json`` shows each method's stages and whole frame against 1 Hz
+(:func:`chart`).
 """
 
 from __future__ import annotations
@@ -448,8 +450,37 @@ def run(
     figures["calibration_ms"]["end"] = calibration_ms()
     out.mkdir(parents=True, exist_ok=True)
     (out / "pipeline.json").write_text(json.dumps(figures, indent=2))
+    if figures["methods"]:
+        from labelprop.viz import write_png
+
+        write_png(out / "pipeline.png", chart(figures))
     log.info("\n%s", summary(figures))
     return figures
+
+
+GOAL_MS = 1000.0
+"""The issue's goal for a whole 3DLabelProp frame (1 Hz on 2 CPU cores)."""
+
+METHOD_COLORS = {"labelprop": (70, 110, 180), "single_scan": (230, 150, 50), "pseudo_dense": (120, 170, 90)}
+"""Bar colours of the methods in :func:`chart`."""
+
+
+def chart(figures: Dict[str, object]) -> np.ndarray:
+    """Where a frame's time goes, per method, as an ``(H, W, 3)`` uint8 picture: the stages' median ms
+    side by side, the whole frame last, against the 1 Hz goal (written as ``pipeline.png``)."""
+    from labelprop.viz import bar_chart
+
+    methods = figures["methods"]
+    stages = [k for k in (*STAGE_ORDER, "other")
+              if any(m["ms_per_frame_median"].get(k, 0.0) >= 0.5 for m in methods.values())]
+    values = np.array([[m["ms_per_frame_median"].get(k, np.nan) for k in stages] + [m["frame_ms_median"]]
+                       for m in methods.values()])
+    colors = np.array([METHOD_COLORS.get(name, (128, 128, 128)) for name in methods], np.uint8)
+    top = max(float(np.nanmax(values)) if np.isfinite(values).any() else 0.0, GOAL_MS) * 1.15
+    series = [f"{name} {m['hz'] or 0.0:.2f} Hz" for name, m in methods.items()]
+    return bar_chart(stages + ["frame"], series, values, colors, y_max=top, y_label="median ms per frame",
+                     title=f"whole frame, {figures['segmenter']} on {figures['device']}",
+                     lines=[(GOAL_MS, "1 Hz")])
 
 
 def summary(figures: Dict[str, object]) -> str:
