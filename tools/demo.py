@@ -25,6 +25,7 @@ from typing import Dict, List
 
 import numpy as np
 
+from labelprop.allocator import keep_freed_memory
 from labelprop.api import infer
 from labelprop.labelsets import load_label_set
 from labelprop.metrics import format_table
@@ -102,6 +103,7 @@ def main(argv: List[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=8, help="frames per sensor (default 8)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    keep_freed_memory()  # as the apps do: frames reuse their large temporaries (docs/decisions.md)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     registry = Registry.discover()
