@@ -384,8 +384,9 @@ def test_pruned_blocks_keep_every_candidate_in_reach_in_order():
     for block in radius_blocks(table, grid, queries, radius, 20_000, plan=cell_plan(table, grid, queries, radius)):
         full = block_sq_dists(block, q_t, xyz_t[:, block.cand]) <= r2[block.cand]  # (k, Cn) pairs in reach
         owner = block.owner()
-        pruned, cand_t = prune_block(block, q_t, xyz_t[:, block.cand], r2[block.cand])
+        pruned, cand_t, r2_kept = prune_block(block, q_t, xyz_t[:, block.cand], r2[block.cand])
         np.testing.assert_array_equal(cand_t, xyz_t[:, pruned.cand])
+        np.testing.assert_array_equal(r2_kept, r2[pruned.cand])
         assert pruned.counts.sum() == len(pruned.cand)
         # per sub-group, the kept candidates are an ordered subset holding every one in reach of a query
         starts = np.concatenate([[0], np.cumsum(block.counts)])

@@ -509,9 +509,10 @@ def block_sq_dists(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray) 
     return d2
 
 
-def prune_block(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray, r2_c: np.ndarray) -> Tuple[CellBlock, np.ndarray]:
-    """The block without the candidates that reach none of their sub-group's queries, and the kept
-    candidates' coordinates ``(3, Cn')`` float32.
+def prune_block(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray,
+                r2_c: np.ndarray) -> Tuple[CellBlock, np.ndarray, np.ndarray]:
+    """The block without the candidates that reach none of their sub-group's queries, with the kept
+    candidates' coordinates ``(3, Cn')`` float32 and squared radii ``(Cn',)`` float32.
 
     A candidate of sub-group ``s`` is kept when its squared distance to the bounding box of the
     sub-group's queries is at most its own squared radius ``r2_c`` ``(Cn,)`` float32 (candidates
@@ -537,4 +538,4 @@ def prune_block(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray, r2_
     bounds = np.zeros(len(block.counts) + 1, np.int64)
     np.cumsum(block.counts, out=bounds[1:])
     counts = np.diff(kept[bounds])
-    return CellBlock(block.rows, block.cand[keep], counts), cand_t[:, keep]
+    return CellBlock(block.rows, block.cand[keep], counts), cand_t[:, keep], r2_c[keep]

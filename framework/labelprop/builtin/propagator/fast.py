@@ -492,11 +492,11 @@ class _Job:
         # than the cells when their confidence is below 1): drop them before the (k, Cn) distances,
         # where the k rows cost more than the pruning's ~7 passes per axis
         cand_t = np.take(v.xyz_t, block.cand, axis=1, mode="clip")
+        r2_c = np.take(v.r2, block.cand, mode="clip")
         if block.rows.shape[0] >= PRUNE_MIN_ROWS and not v.full_reach:
-            block, cand_t = prune_block(block, self.q_t, cand_t, np.take(v.r2, block.cand, mode="clip"))
+            block, cand_t, r2_c = prune_block(block, self.q_t, cand_t, r2_c)
         cand = block.cand
         d2 = block_sq_dists(block, self.q_t, cand_t)  # (k, Cn)
-        r2_c = np.take(v.r2, cand, mode="clip")
         conf_c = np.take(v.conf, cand, mode="clip")
         # (Cn,) sub-group * C + label; candidates that cannot vote (label -1) have r2 < 0 and are never read
         code_c = block.owner() * C + np.take(v.voter_labels, cand, mode="clip")
