@@ -41,3 +41,11 @@ def test_opting_out_changes_nothing(monkeypatch):
         monkeypatch.delenv(name, raising=False)
     assert not allocator.keep_freed_memory()
     assert not any(name in allocator.os.environ for name in allocator.ENVIRONMENT)
+
+
+@pytest.mark.skipif(not GLIBC, reason="glibc's mallopt exists on Linux only")
+def test_a_users_value_that_is_no_number_leaves_glibc_alone(monkeypatch, caplog):
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "lots")
+    monkeypatch.delenv(allocator.OPT_OUT, raising=False)
+    assert not allocator.keep_freed_memory()
+    assert "not byte counts" in caplog.text

@@ -40,7 +40,7 @@ ENVIRONMENT = {"MALLOC_TRIM_THRESHOLD_": str(TRIM_THRESHOLD), "MALLOC_MMAP_THRES
 def keep_freed_memory() -> bool:
     """Raise glibc's trim and mmap thresholds in this process, and set :data:`ENVIRONMENT` for the
     processes it spawns (a value the user set is kept). Returns whether the thresholds were set here
-    (False: opted out, not glibc, or not Linux)."""
+    (False: opted out, not glibc, not Linux, or a user's value that is no byte count)."""
     if os.environ.get(OPT_OUT, "").lower() == "default" or not sys.platform.startswith("linux"):
         return False
     try:
@@ -51,8 +51,14 @@ def keep_freed_memory() -> bool:
         return False
     for name, value in ENVIRONMENT.items():
         os.environ.setdefault(name, value)
-    trim = int(os.environ["MALLOC_TRIM_THRESHOLD_"])
-    mmap = int(os.environ["MALLOC_MMAP_THRESHOLD_"])
+    try:
+        trim = int(os.environ["MALLOC_TRIM_THRESHOLD_"])
+        mmap = int(os.environ["MALLOC_MMAP_THRESHOLD_"])
+    except ValueError:  # the user's own value, which glibc itself ignores when it is no number
+        log.warning("MALLOC_TRIM_THRESHOLD_ / MALLOC_MMAP_THRESHOLD_ are not byte counts (%r, %r); "
+                    "glibc keeps its own thresholds", os.environ["MALLOC_TRIM_THRESHOLD_"],
+                    os.environ["MALLOC_MMAP_THRESHOLD_"])
+        return False
     ok = bool(mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(min(trim, 2**31 - 1)))) and bool(
         mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(min(mmap, MMAP_THRESHOLD))))
     if not ok:

@@ -84,7 +84,7 @@ def voxelize(points: np.ndarray, lengths: np.ndarray, feats: np.ndarray, voxel_s
     if num_sets > 1:
         packed |= np.repeat(np.arange(num_sets, dtype=np.int64) << (3 * s), lengths)
     keys, inverse = torch.unique(torch.from_numpy(packed), sorted=True, return_inverse=True)
-    if (f.shape[1] == 1 and f.size and (f == f[0, 0]).all()):  # constant (occupancy): every voxel's mean
+    if f.shape[1] == 1 and f.size and (f == f[0, 0]).all():  # constant (occupancy): every voxel's mean
         vfeats = torch.full((len(keys), 1), float(f[0, 0]))
     else:
         vox_counts = torch.bincount(inverse, minlength=len(keys)).to(torch.float32)
