@@ -529,13 +529,13 @@ def prune_block(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray,
         over = np.repeat(q.max(axis=0), block.counts)  # hi
         np.subtract(cand_t[ax], over, out=over)
         np.maximum(gap, over, out=gap)
-        np.maximum(gap, 0, out=gap)
+        np.maximum(gap, np.float32(0), out=gap)  # a float32 zero: an int 0 takes numpy's slower mixed-type loop
         gap *= gap
         bd2 = gap if bd2 is None else np.add(bd2, gap, out=bd2)
-    keep = bd2 <= r2_c
-    kept = np.zeros(len(keep) + 1, np.int64)
-    np.cumsum(keep, out=kept[1:])  # kept[j]: candidates kept among the first j
+    # positions, not a boolean mask: numpy compresses (3, Cn) along axis 1 by a mask 4x slower than it takes
+    keep = np.flatnonzero(bd2 <= r2_c)
     bounds = np.zeros(len(block.counts) + 1, np.int64)
     np.cumsum(block.counts, out=bounds[1:])
-    counts = np.diff(kept[bounds])
-    return CellBlock(block.rows, block.cand[keep], counts), cand_t[:, keep], r2_c[keep]
+    counts = np.diff(np.searchsorted(keep, bounds))  # kept candidates per sub-group (keep ascends)
+    return (CellBlock(block.rows, np.take(block.cand, keep), counts), np.take(cand_t, keep, axis=1),
+            np.take(r2_c, keep))

@@ -371,8 +371,8 @@ class _Voters:
     vote: unknown label, ``c <= min_weight``); ``r2_in (M,) float32``: the squared
     distance within which its vote passes for sure (-1 likewise); ``voter_labels (M,)
     int64`` (-1 where invalid); ``conf (M,) float32``. ``full_reach``: most voters have confidence 1
-    and reach the whole radius (the oracle's labels, sure votes): then pruning candidates by their own
-    reach (:func:`~.cells.prune_block`, the label boxes' ``reach2``) costs more than it drops.
+    and reach the whole radius (the oracle's labels, sure votes): then the label boxes' own reach
+    (``reach2``) proves nothing the radius does not, and is left out.
     """
 
     xyz_t: np.ndarray
@@ -488,12 +488,12 @@ class _Job:
         neg_scale = np.float32(-1.0 / (p.d_p * p.d_p))
         kernel = np.exp if p.kernel == "exp" else np.exp2
         mw = np.float32(p.min_weight)
-        # most candidates of the 27 cells reach no query of their sub-group (their radii are smaller
-        # than the cells when their confidence is below 1): drop them before the (k, Cn) distances,
-        # where the k rows cost more than the pruning's ~7 passes per axis
+        # most candidates of the 27 cells reach no query of their sub-group (58 % with the oracle's full
+        # radii, 80 % with a network's smaller ones): drop them before the (k, Cn) distances, where
+        # the k rows cost more than the pruning's ~7 passes per axis
         cand_t = np.take(v.xyz_t, block.cand, axis=1, mode="clip")
         r2_c = np.take(v.r2, block.cand, mode="clip")
-        if block.rows.shape[0] >= PRUNE_MIN_ROWS and not v.full_reach:
+        if block.rows.shape[0] >= PRUNE_MIN_ROWS:
             block, cand_t, r2_c = prune_block(block, self.q_t, cand_t, r2_c)
         cand = block.cand
         d2 = block_sq_dists(block, self.q_t, cand_t)  # (k, Cn)
