@@ -237,21 +237,23 @@ class VoxelWindowAccumulator(VoxelWindow):
         else:
             lookup, rows, keys, pos, old = kept
             lookup_points = lookup.points
+        # positions, not boolean masks: numpy compresses by a scattered mask several times slower
+        new, old = np.flatnonzero(~old), np.flatnonzero(old)
+        pos_old = np.take(pos, old)
         if leaving is not None:
             dead_mask = live.seq[:m] == leaving.seq
-            dead_mask[pos[old]] = False  # taken over by this scan
+            dead_mask[pos_old] = False  # taken over by this scan
             dead = np.flatnonzero(dead_mask)
         else:
             dead = np.zeros(0, np.int64)
-        new = ~old
-        moves = RowMoves.of(m, dead, pos[new], pos[old])
+        moves = RowMoves.of(m, dead, np.take(pos, new), pos_old)
         plan = InsertPlan(
             version=self._version, plan=self._plans + 1, points=lookup_points, frame=frame, pose=pose.copy(),
             anchor=np.array(anchor, np.float64), seq=self._next_seq, replaced=replaced, evicted=evicted,
-            new_rows=rows[new], old_rows=rows[old], moves=moves,
+            new_rows=np.take(rows, new), old_rows=np.take(rows, old), moves=moves,
         )
         self._plans += 1
-        out = self._write_label_free(plan, points, keys[new], intensity)
+        out = self._write_label_free(plan, points, np.take(keys, new), intensity)
         # the new table's cell directory (its keys are final here): computed beside the frame's other
         # stages rather than by the next frame's first reader
         plan.directory = CellDirectory.of_keys(out.keys[:moves.new_m], self._primary.layout)

@@ -49,9 +49,9 @@ class CellBlock:
     cand: np.ndarray
     counts: np.ndarray
 
-    def owner(self) -> np.ndarray:
-        """``(Cn,)`` int64 sub-group of each candidate."""
-        return np.repeat(np.arange(len(self.counts)), self.counts)
+    def owner(self, scale: int = 1) -> np.ndarray:
+        """``(Cn,)`` int64 sub-group of each candidate, times ``scale``."""
+        return np.repeat(np.arange(0, len(self.counts) * scale, scale, dtype=np.int64), self.counts)
 
 
 @dataclass
@@ -337,9 +337,10 @@ class LabelBoxes:
         """``(p,)`` bool: entry box ``ent[i]`` within ``sqrt(r2)`` (a scalar, or ``(p,)`` per entry) of
         box ``i`` (``box``: per axis ``(lo, hi)`` ``(p,)`` float32; a point is a box with ``lo == hi``)."""
         d2 = None
+        zero = np.zeros(len(ent), np.float32)  # maximum against an array: ~5x faster than against a scalar
         for ax, (lo, hi) in enumerate(box):
             gap = np.maximum(np.take(self.lo[ax], ent, mode="clip") - hi, lo - np.take(self.hi[ax], ent, mode="clip"))
-            np.maximum(gap, 0, out=gap)
+            np.maximum(gap, zero, out=gap)
             gap *= gap
             d2 = gap if d2 is None else d2 + gap
         return d2 <= r2 if d2 is not None else np.zeros(0, bool)
@@ -522,6 +523,7 @@ def prune_block(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray,
     in the box: every pair with ``d^2 <= r2`` keeps its candidate, in the same order.
     ``cand_t``: the block's candidate coordinates ``(3, Cn)`` float32."""
     bd2 = None
+    zero = np.zeros(len(block.cand), np.float32)  # numpy's maximum against an array is ~5x faster than against a scalar
     for ax in range(3):
         q = queries_t[ax][block.rows]  # (k, s)
         gap = np.repeat(q.min(axis=0), block.counts)  # lo, per candidate
@@ -529,7 +531,7 @@ def prune_block(block: CellBlock, queries_t: np.ndarray, cand_t: np.ndarray,
         over = np.repeat(q.max(axis=0), block.counts)  # hi
         np.subtract(cand_t[ax], over, out=over)
         np.maximum(gap, over, out=gap)
-        np.maximum(gap, np.float32(0), out=gap)  # a float32 zero: an int 0 takes numpy's slower mixed-type loop
+        np.maximum(gap, zero, out=gap)
         gap *= gap
         bd2 = gap if bd2 is None else np.add(bd2, gap, out=bd2)
     # positions, not a boolean mask: numpy compresses (3, Cn) along axis 1 by a mask 4x slower than it takes

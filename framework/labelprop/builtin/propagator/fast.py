@@ -441,9 +441,11 @@ class _Job:
                     d2 = diff if d2 is None else d2 + diff
                 sure += inside & (d2 <= np.take(r2_in, at, mode="clip"))
             decided = sure >= self.prop.sure_votes
-            self.settle_uniform(rows[decided])
-            self.done[rows[decided]] = True
-            rows, sure = rows[~decided], sure[~decided]
+            # positions, not boolean masks: numpy compresses by a scattered mask several times slower
+            settled, still = np.take(rows, np.flatnonzero(decided)), np.flatnonzero(~decided)
+            self.settle_uniform(settled)
+            self.done[settled] = True
+            rows, sure = np.take(rows, still), np.take(sure, still)
             if not len(rows):
                 return
         # a sparse reference (few scans, far from the sensor) often has no close neighbours in key order:
@@ -460,10 +462,10 @@ class _Job:
     def settle_uniform(self, rows: np.ndarray) -> None:
         """Label uniform queries ``rows`` ``(r,)`` int64 with their single label in reach (-1 when dynamic),
         confidence 1."""
-        lab = self.q_max[rows]
-        ok = ~self.prop.context.label_set.is_dynamic[lab]
-        sel = self.rows_f[rows[ok]]
-        self.out.labels[sel] = lab[ok]
+        lab = np.take(self.q_max, rows)
+        ok = np.flatnonzero(~np.take(self.prop.context.label_set.is_dynamic, lab))
+        sel = np.take(self.rows_f, np.take(rows, ok))
+        self.out.labels[sel] = np.take(lab, ok)
         self.out.confidences[sel] = 1.0
 
     def resolve_uniform(self, block: CellBlock, d2: np.ndarray, uniform: np.ndarray) -> np.ndarray:
@@ -499,7 +501,8 @@ class _Job:
         d2 = block_sq_dists(block, self.q_t, cand_t)  # (k, Cn)
         conf_c = np.take(v.conf, cand, mode="clip")
         # (Cn,) sub-group * C + label; candidates that cannot vote (label -1) have r2 < 0 and are never read
-        code_c = block.owner() * C + np.take(v.voter_labels, cand, mode="clip")
+        code_c = block.owner(C)
+        code_c += np.take(v.voter_labels, cand, mode="clip")
         k, s = block.rows.shape
         nc = k * s
         resolved = None
