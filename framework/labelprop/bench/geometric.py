@@ -19,6 +19,7 @@ reports the reference cloud's memory at frame 100 and at the last frame.
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import math
@@ -298,8 +299,9 @@ def run(
         acc = VoxelWindowAccumulator(num_scans=num_scans)
         t_ins: List[float] = []
         # the street repeats every 30 m and the ego drives 1 m per frame: scan f + 30 equals scan f in the
-        # sensor frame (static parts), so 30 generated scans, shifted along the road, make any length
-        cycle = list(synthetic_street(30, seed + 1))
+        # sensor frame (static parts), so 30 generated scans, shifted along the road, make any length; a run
+        # of fewer frames generates only the scans it inserts (each costs ~0.3 s; the first ones are the same)
+        cycle = list(itertools.islice(synthetic_street(30, seed + 1), memory_frames))
         for f in tqdm(range(memory_frames), desc="reference memory", unit="frame", disable=None):
             scan = cycle[f % 30]
             pose = scan.pose.copy()
