@@ -12,6 +12,9 @@ def test_bench_writes_every_suite(tmp_path):
         "options.geometric={frames: 3, memory_frames: 4, baseline_frames: 1}",
         "options.kpconv={num_clusters: 2, points_per_cluster: 300, variants: [kpconv_small], repeats: 1, backward: false}",
         "options.srunet={num_voxels: 3000, compare_spconv: false, repeats: 1, network_repeats: 1}",
+        # one torch thread: on a shared 2-core machine the 2-thread pool's barriers made the srunet suite
+        # ~10x slower (22 s vs 1.7 s measured); nothing asserted below depends on the thread count
+        "options.kpconv.threads=1", "options.srunet.threads=1",
     ], timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     bench = json.loads((run / "bench.json").read_text())
