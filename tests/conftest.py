@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import subprocess
 import sys
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Callable, Dict, List, Optional
 
 import numpy as np
 import pytest
@@ -69,3 +70,36 @@ def run_cli(args: List[str], cwd: Optional[Path] = None, env: Optional[Dict[str,
     full_env = dict(os.environ)
     full_env.update(env or {})
     return subprocess.run([str(exe), *args[1:]], cwd=cwd, env=full_env, capture_output=True, text=True, timeout=timeout)
+
+
+def call_main(main: Callable[[], None], args: List[str], monkeypatch, capsys) -> subprocess.CompletedProcess:
+    """Run a console script's ``main`` in this process with ``sys.argv = args``: its exit status and output.
+
+    The environment the app sets for the processes it starts (run stamp, allocator thresholds, Hydra's
+    traceback switch) is put back afterwards, so that no later test or subprocess inherits it.
+    """
+    monkeypatch.setattr(sys, "argv", list(args))
+    capsys.readouterr()  # only this run's output
+    environ = dict(os.environ)
+    code = 0
+    try:
+        main()
+    except SystemExit as stop:
+        code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+    finally:
+        os.environ.clear()
+        os.environ.update(environ)
+    out = capsys.readouterr()
+    return subprocess.CompletedProcess(list(args), code, out.out, out.err)
+
+
+def run_in_process(args: List[str], monkeypatch, capsys) -> subprocess.CompletedProcess:
+    """:func:`run_cli`'s result for the console script ``args[0]``, with its ``main`` called in this process.
+
+    The same argv, exit status and stderr, without an interpreter start and the imports of torch and
+    the plugins (~5 s an app on a 2-core machine). For the checks of what an app answers; what only
+    a fresh process shows (the console script itself, output at start-up or exit, signals) is
+    checked with :func:`run_cli`.
+    """
+    (entry,) = importlib.metadata.entry_points(group="console_scripts", name=args[0])
+    return call_main(entry.load(), args, monkeypatch, capsys)

@@ -9,7 +9,7 @@ import pytest
 
 from labelprop.io import semantickitti as skio
 
-from conftest import run_cli
+from conftest import run_cli, run_in_process
 
 
 def test_infer_ground_truth_on_real_scans(real_kitti, tmp_path):
@@ -34,21 +34,23 @@ def test_infer_ground_truth_on_real_scans(real_kitti, tmp_path):
     assert (run / "config.yaml").read_text().count("root: " + str(real_kitti)) == 1
 
 
-def test_type_errors_and_unknown_keys_fail_at_composition(tiny_sequence, tmp_path):
-    bad_type = run_cli(["labelprop-infer", f"dataset.root={tiny_sequence}", "fuser.override_threshold=abc",
-                        f"hydra.run.dir={tmp_path / 'a'}"])
+def test_type_errors_and_unknown_keys_fail_at_composition(tiny_sequence, tmp_path, monkeypatch, capsys):
+    # one console-script process (its whole stderr is the one line); the other answers in this process
+    bad_type = run_in_process(["labelprop-infer", f"dataset.root={tiny_sequence}", "fuser.override_threshold=abc",
+                               f"hydra.run.dir={tmp_path / 'a'}"], monkeypatch, capsys)
     assert bad_type.returncode != 0
     assert "override_threshold" in bad_type.stderr and "abc" in bad_type.stderr
     assert not (tmp_path / "a" / "metrics.json").exists()
-    unknown = run_cli(["labelprop-infer", f"dataset.root={tiny_sequence}", "fuser.not_a_key=1",
-                       f"hydra.run.dir={tmp_path / 'b'}"])
+    unknown = run_in_process(["labelprop-infer", f"dataset.root={tiny_sequence}", "fuser.not_a_key=1",
+                              f"hydra.run.dir={tmp_path / 'b'}"], monkeypatch, capsys)
     assert unknown.returncode != 0 and "not_a_key" in unknown.stderr
     missing_root = run_cli(["labelprop-infer", f"hydra.run.dir={tmp_path / 'c'}"])
     assert missing_root.returncode == 1
     assert missing_root.stderr.strip() == (
         "labelprop: error: missing value for dataset.root; set it on the command line, e.g. dataset.root=..."
     )
-    no_tree = run_cli(["labelprop-infer", f"dataset.root={tmp_path / 'nowhere'}", f"hydra.run.dir={tmp_path / 'd'}"])
+    no_tree = run_in_process(["labelprop-infer", f"dataset.root={tmp_path / 'nowhere'}",
+                              f"hydra.run.dir={tmp_path / 'd'}"], monkeypatch, capsys)
     assert no_tree.returncode == 1 and "no 'sequences' folder" in no_tree.stderr.strip().splitlines()[-1]
 
 
@@ -63,12 +65,12 @@ def test_multirun_sweep_writes_one_run_dir_per_job(tiny_sequence, tmp_path):
     assert "rule: confidence" in (sweep / "1" / "config.yaml").read_text()
 
 
-def test_data_error_is_one_line(tmp_path):
+def test_data_error_is_one_line(tmp_path, monkeypatch, capsys):
     seq = tmp_path / "sequences/00"
     skio.write_points(seq / "velodyne/000000.bin", np.zeros((5, 3), np.float32))
     skio.write_labels(seq / "labels/000000.label", np.zeros(4, np.uint32))
-    res = run_cli(["labelprop-infer", f"dataset.root={tmp_path}", "pipeline=single_scan",
-                   f"hydra.run.dir={tmp_path / 'run'}"])
+    res = run_in_process(["labelprop-infer", f"dataset.root={tmp_path}", "pipeline=single_scan",
+                          f"hydra.run.dir={tmp_path / 'run'}"], monkeypatch, capsys)
     assert res.returncode == 1
     assert res.stderr.strip().splitlines()[-1].startswith("labelprop: error: ")
     assert "000000.label: 4 labels but its scan has 5 points" in res.stderr

@@ -2,7 +2,7 @@
 
 import json
 
-from conftest import run_cli
+from conftest import run_cli, run_in_process
 
 
 def test_bench_writes_every_suite(tmp_path):
@@ -49,8 +49,8 @@ def test_bench_writes_every_suite(tmp_path):
     assert (picture != 255).any()  # not a blank image
 
 
-def test_unknown_suite_is_one_line(tmp_path):
-    res = run_cli(["labelprop-bench", "suites=[nope]", f"hydra.run.dir={tmp_path}"])
+def test_unknown_suite_is_one_line(tmp_path, monkeypatch, capsys):
+    res = run_in_process(["labelprop-bench", "suites=[nope]", f"hydra.run.dir={tmp_path}"], monkeypatch, capsys)
     assert res.returncode == 1
     assert "unknown benchmark suite(s) ['nope']; available: geometric, kpconv, pipeline, srunet" in res.stderr
 

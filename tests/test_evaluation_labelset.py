@@ -16,19 +16,22 @@ import pytest
 from labelprop.labelsets import load_label_set
 from labelprop.runner import RunStats
 
-from conftest import run_cli
+from conftest import run_in_process
 
 FRAMES, ROAD, WALL, CAR = 4, 1000, 500, 500
 
 
-def _infer(tiny_sequence, run, *extra):
-    return run_cli(["labelprop-infer", f"dataset.root={tiny_sequence}", "pipeline=single_scan",
-                    "segmenter=ground_truth", "progress=false", f"hydra.run.dir={run}", *extra])
+def _infer(tiny_sequence, run, monkeypatch, capsys, *extra):
+    """``labelprop-infer`` on the tiny sequence, its ``main`` called in this process (no interpreter start)."""
+    return run_in_process(["labelprop-infer", f"dataset.root={tiny_sequence}", "pipeline=single_scan",
+                           "segmenter=ground_truth", "progress=false", f"hydra.run.dir={run}", *extra],
+                          monkeypatch, capsys)
 
 
-def test_a_shipped_pair_scores_in_its_classes_and_ignores_unmapped_targets(tiny_sequence, tmp_path):
+def test_a_shipped_pair_scores_in_its_classes_and_ignores_unmapped_targets(tiny_sequence, tmp_path, monkeypatch,
+                                                                           capsys):
     run = tmp_path / "run"
-    res = _infer(tiny_sequence, run, "evaluation.label_set=dglss-sk-sk")
+    res = _infer(tiny_sequence, run, monkeypatch, capsys, "evaluation.label_set=dglss-sk-sk")
     assert res.returncode == 0, res.stderr
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["label_set"] == "dglss-sk-sk"
@@ -70,8 +73,8 @@ def test_a_source_class_with_no_common_class_counts_as_an_error(tiny_sequence, t
     assert metrics["accuracy"] == pytest.approx(100.0 * (ROAD + CAR) / (ROAD + WALL + CAR), abs=1e-3)
 
 
-def test_a_pair_of_another_target_fails_in_one_line(tiny_sequence, tmp_path):
-    res = _infer(tiny_sequence, tmp_path / "run", "evaluation.label_set=sk-ps")
+def test_a_pair_of_another_target_fails_in_one_line(tiny_sequence, tmp_path, monkeypatch, capsys):
+    res = _infer(tiny_sequence, tmp_path / "run", monkeypatch, capsys, "evaluation.label_set=sk-ps")
     assert res.returncode == 1, res.stderr
     assert res.stderr.strip().splitlines()[-1] == (
         "labelprop: error: evaluation.label_set=sk-ps scores pandaset ground truth but the dataset reads "

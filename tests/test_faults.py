@@ -25,20 +25,15 @@ from labelprop.errors import ConfigError, DataError
 from labelprop.io import atomic
 from labelprop.io import semantickitti as skio
 
-from conftest import run_cli, write_tiny_sequence
+from conftest import call_main, run_cli, write_tiny_sequence
 
 POINTS = 2000
 
 
 def app(main, argv: List[str], monkeypatch, capsys) -> Tuple[int, str]:
     """Run a console script's ``main`` in this process; (exit status, stderr)."""
-    monkeypatch.setattr(sys, "argv", ["labelprop-app", *argv])
-    code = 0
-    try:
-        main()
-    except SystemExit as stop:
-        code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
-    return code, capsys.readouterr().err
+    res = call_main(main, ["labelprop-app", *argv], monkeypatch, capsys)
+    return res.returncode, res.stderr
 
 
 def infer_main():

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REAL_DATA, run_cli
+from conftest import REAL_DATA, run_cli, run_in_process
 
 pd = pytest.importorskip("pandas", reason="dataset=pandaset needs pandas (pip install 'labelprop[pandaset]')")
 
@@ -246,9 +246,10 @@ def test_missing_pandas_is_one_line(monkeypatch, tmp_path):
         _dataset(tmp_path, "pandar64")
 
 
-def test_cli_error_is_one_line(tmp_path):
-    res = run_cli(["labelprop-infer", "dataset=pandaset", f"dataset.root={_write_sequence(tmp_path / 'ps')}",
-                   'dataset.sequences=["002"]', "dataset.sensor=pff", f"hydra.run.dir={tmp_path / 'run'}"])
+def test_cli_error_is_one_line(tmp_path, monkeypatch, capsys):
+    res = run_in_process(["labelprop-infer", "dataset=pandaset", f"dataset.root={_write_sequence(tmp_path / 'ps')}",
+                          'dataset.sequences=["002"]', "dataset.sensor=pff", f"hydra.run.dir={tmp_path / 'run'}"],
+                         monkeypatch, capsys)
     assert res.returncode != 0
     assert res.stderr.strip().splitlines()[-1] == (
         "labelprop: error: dataset.sensor='pff': choose one of pandar64, pandar_gt")

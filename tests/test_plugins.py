@@ -13,7 +13,7 @@ from labelprop.errors import PluginError
 from labelprop.registry import Registry, config_node
 from labelprop.stages import STAGE_KINDS, Segmenter
 
-from conftest import run_cli
+from conftest import run_cli, run_in_process
 
 PLUGIN_SOURCE = '''
 import numpy as np
@@ -106,8 +106,8 @@ def test_two_plugins_claiming_one_name_is_one_line(tmp_path, tiny_sequence):
     assert "two plugins claim segmenter 'constant_class'" in line and "plugin-a" in line and "plugin-b" in line
 
 
-def test_unknown_choice_is_one_line_with_choices(tiny_sequence):
-    res = run_cli(["labelprop-infer", f"dataset.root={tiny_sequence}", "segmenter=nope"])
+def test_unknown_choice_is_one_line_with_choices(tiny_sequence, monkeypatch, capsys):
+    res = run_in_process(["labelprop-infer", f"dataset.root={tiny_sequence}", "segmenter=nope"], monkeypatch, capsys)
     assert res.returncode == 2
     line = res.stderr.strip()
     assert "\n" not in line and "Traceback" not in line

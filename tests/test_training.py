@@ -21,7 +21,7 @@ from labelprop.training.samples import Sample, cache_key, load_or_generate
 from labelprop.training.options import class_weights
 from labelprop.training.sampling import ClassIndex, DrawSampler
 
-from conftest import run_cli, write_tiny_sequence
+from conftest import run_cli, run_in_process, write_tiny_sequence
 from training_helpers import compose_train, make_registry, net_state
 
 
@@ -284,8 +284,8 @@ def test_reflectivity_with_trains_on_intensity(seq, tmp_path, registry):
     assert ck["features"] == "intensity" and ck["extra"]["reflectivity"] == "dropout"
 
 
-def test_cli_reports_missing_root(tmp_path):
-    res = run_cli(["labelprop-train", f"hydra.run.dir={tmp_path / 'r'}"], timeout=120)
+def test_cli_reports_missing_root(tmp_path, monkeypatch, capsys):
+    res = run_in_process(["labelprop-train", f"hydra.run.dir={tmp_path / 'r'}"], monkeypatch, capsys)
     assert res.returncode != 0
     assert res.stderr.strip().splitlines()[-1].startswith("labelprop: error:")
 
