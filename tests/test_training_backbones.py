@@ -51,9 +51,12 @@ def test_labelprop_samples_with_real_geometric_stages(seq, tmp_path, registry):
 
 
 @pytest.mark.slow
-def test_cli_trains_and_resumes_with_default_stages(seq, tmp_path, registry):
-    """``labelprop-train`` end to end (single_scan, kpconv_small): run, stop, resume=true continues the run."""
-    from conftest import run_cli
+def test_cli_trains_and_resumes_with_default_stages(seq, tmp_path, registry, monkeypatch, capsys):
+    """``labelprop-train`` end to end (single_scan, kpconv_small): run, stop, resume=true continues the run.
+
+    The first run calls the app's ``main`` in this process (no second ~10 s interpreter start with torch and
+    Lightning); the resume is a new ``labelprop-train`` process, as after a stopped run."""
+    from conftest import run_cli, run_in_process
     import json
 
     missing = [f"{k}={v}" for k, v in REAL_STAGES.items() if v not in registry.names(k)]
@@ -65,7 +68,7 @@ def test_cli_trains_and_resumes_with_default_stages(seq, tmp_path, registry):
             "trainer=cpu_debug", "data.num_workers=0", "data.batch_size=2", "data.steps_per_epoch=2",
             'data.val_sequences=["00"]', "data.val_max_samples=2", "data.min_labelled_points=0",
             f"data.cache_dir={tmp_path / 'cache'}", "progress=false", f"hydra.run.dir={run}"]
-    first = run_cli(args + ["trainer.max_steps=1", "optim.cosine_steps=2"], timeout=300)
+    first = run_in_process(args + ["trainer.max_steps=1", "optim.cosine_steps=2"], monkeypatch, capsys)
     assert first.returncode == 0, first.stderr[-2000:]
     second = run_cli(args + ["trainer.max_steps=2", "optim.cosine_steps=2", "resume=true"], timeout=300)
     assert second.returncode == 0, second.stderr[-2000:]
