@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REAL_DATA, run_cli, run_in_process
+from conftest import REAL_DATA, run_in_process
 
 pd = pytest.importorskip("pandas", reason="dataset=pandaset needs pandas (pip install 'labelprop[pandaset]')")
 
@@ -128,11 +128,12 @@ def test_reference_path_is_the_devkit_reading(real_pandaset):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sensor", ["pandar64", "pandar_gt"])
-def test_real_ground_truth_propagation_end_to_end(real_pandaset, sensor, tmp_path):
+def test_real_ground_truth_propagation_end_to_end(real_pandaset, sensor, tmp_path, monkeypatch, capsys):
+    # labelprop-infer's main in this process: the same run without a ~5 s interpreter start
     out = tmp_path / "run"
-    res = run_cli(["labelprop-infer", "dataset=pandaset", f"dataset.root={real_pandaset}", 'dataset.sequences=["002"]',
-                   f"dataset.sensor={sensor}", "dataset.num_frames=12", "segmenter=ground_truth", "progress=false",
-                   f"hydra.run.dir={out}"])
+    res = run_in_process(["labelprop-infer", "dataset=pandaset", f"dataset.root={real_pandaset}",
+                          'dataset.sequences=["002"]', f"dataset.sensor={sensor}", "dataset.num_frames=12",
+                          "segmenter=ground_truth", "progress=false", f"hydra.run.dir={out}"], monkeypatch, capsys)
     assert res.returncode == 0, res.stderr[-2000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["frames"] == 12 and metrics["label_set"] == "pandaset"

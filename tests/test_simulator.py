@@ -21,6 +21,8 @@ from labelprop.labelsets import load_label_set
 from labelprop.simulator import SceneConfig, ShapeBuilder, Simulator, cast, load_sensor, sensor_names, simulate_sequence
 from labelprop.simulator.world import KERB
 
+from conftest import run_in_process
+
 ROAD_LEVEL = (40, 44, 60)  # road, parking, lane marking: the low ground level
 
 
@@ -318,9 +320,13 @@ def test_cli_bad_input_gives_one_error_line(tmp_path, args, message):
     assert len(lines) == 1 and message in lines[0], res.stderr
 
 
-def test_cli_writes_a_readable_sequence(tmp_path):
-    res = _cli(tmp_path, "sensor=solid_state", "frames=2", "out=sim", "progress=false", "sensor.columns=100",
-               "sensor.rows=40")
+def test_cli_writes_a_readable_sequence(tmp_path, monkeypatch, capsys):
+    # labelprop-simulate's main in this process (the error cases above start the script itself)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "0")
+    res = run_in_process(["labelprop-simulate", "sensor=solid_state", "frames=2", "out=sim", "progress=false",
+                          "sensor.columns=100", "sensor.rows=40", f"hydra.run.dir={tmp_path / 'run'}"],
+                         monkeypatch, capsys)
     assert res.returncode == 0, res.stderr
     scan = SemanticKittiDataset(str(tmp_path / "sim"), ["00"]).read("00", 1)
     assert len(scan) > 1000 and len(scan.raw_labels) == len(scan)
