@@ -12,13 +12,13 @@ from labelprop.io import semantickitti as skio
 from conftest import run_cli, run_in_process
 
 
-def test_infer_ground_truth_on_real_scans(real_kitti, tmp_path):
+def test_infer_ground_truth_on_real_scans(real_kitti, tmp_path, monkeypatch, capsys):
     """The foundation's done-when: six real scans, three labelled, oracle segmenter, mIoU 100."""
     run = tmp_path / "run"
-    res = run_cli([
+    res = run_in_process([
         "labelprop-infer", "dataset=semantickitti", f"dataset.root={real_kitti}", 'dataset.sequences=["00"]',
         "pipeline=single_scan", "odometry=poses", "segmenter=ground_truth", f"hydra.run.dir={run}",
-    ])
+    ], monkeypatch, capsys)
     assert res.returncode == 0, res.stderr
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["miou"] == 100.0
@@ -54,10 +54,11 @@ def test_type_errors_and_unknown_keys_fail_at_composition(tiny_sequence, tmp_pat
     assert no_tree.returncode == 1 and "no 'sequences' folder" in no_tree.stderr.strip().splitlines()[-1]
 
 
-def test_multirun_sweep_writes_one_run_dir_per_job(tiny_sequence, tmp_path):
+def test_multirun_sweep_writes_one_run_dir_per_job(tiny_sequence, tmp_path, monkeypatch, capsys):
     sweep = tmp_path / "sweep"
-    res = run_cli(["labelprop-infer", "-m", f"dataset.root={tiny_sequence}", "pipeline=single_scan",
-                   "fuser.rule=override,confidence", f"hydra.sweep.dir={sweep}", "progress=false"])
+    res = run_in_process(["labelprop-infer", "-m", f"dataset.root={tiny_sequence}", "pipeline=single_scan",
+                          "fuser.rule=override,confidence", f"hydra.sweep.dir={sweep}", "progress=false"],
+                         monkeypatch, capsys)
     assert res.returncode == 0, res.stderr
     for job in ("0", "1"):
         metrics = json.loads((sweep / job / "metrics.json").read_text())
