@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import REAL_DATA, run_cli
+from conftest import REAL_DATA, run_in_process
 
 from labelprop.labelsets import load_label_set
 
@@ -144,13 +144,16 @@ def test_the_single_scan_model_beats_the_constant_answer_on_validation_frames(re
     assert miou > floor + 10.0, (miou, floor)
 
 
-def test_the_issues_command_labels_a_real_pandar_gt_frame_with_the_cluster_model(real_pandaset, tmp_path):
-    """The issue's command as written (one frame, to keep it short): the checkpoint's label set is taken."""
+def test_the_issues_command_labels_a_real_pandar_gt_frame_with_the_cluster_model(real_pandaset, tmp_path,
+                                                                                monkeypatch, capsys):
+    """The issue's command as written (one frame, to keep it short): the checkpoint's label set is taken.
+
+    labelprop-infer's ``main`` runs in this process with the command's arguments (no interpreter start)."""
     out = tmp_path / "run"
-    proc = run_cli(["labelprop-infer", "dataset=pandaset", f"dataset.root={real_pandaset}", 'dataset.sequences=["002"]',
-                    "dataset.sensor=pandar_gt", "segmenter=kpconv_small", "segmenter.checkpoint=pandaset_p64",
-                    "dataset.first_frame=30", "dataset.num_frames=1", "segmenter.device=cpu", "progress=false",
-                    f"hydra.run.dir={out}"])
+    proc = run_in_process(["labelprop-infer", "dataset=pandaset", f"dataset.root={real_pandaset}",
+                           'dataset.sequences=["002"]', "dataset.sensor=pandar_gt", "segmenter=kpconv_small",
+                           "segmenter.checkpoint=pandaset_p64", "dataset.first_frame=30", "dataset.num_frames=1",
+                           "segmenter.device=cpu", "progress=false", f"hydra.run.dir={out}"], monkeypatch, capsys)
     assert proc.returncode == 0, proc.stderr[-2000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["label_set"] == LABEL_SET and metrics["frames"] == 1
