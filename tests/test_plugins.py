@@ -57,7 +57,7 @@ def test_discovers_builtin_stages():
     assert registry.get("segmenter", "ground_truth").distribution == "labelprop"
 
 
-def test_throwaway_plugin_discovered_and_selected_by_override(tmp_path, tiny_sequence, monkeypatch):
+def test_throwaway_plugin_discovered_and_selected_by_override(tmp_path, tiny_sequence, monkeypatch, capsys):
     site = make_distribution(tmp_path / "site", "throwaway-plugin", "throwaway_plugin", PLUGIN_SOURCE,
                              "constant = throwaway_plugin")
     monkeypatch.syspath_prepend(str(site))
@@ -70,11 +70,12 @@ def test_throwaway_plugin_discovered_and_selected_by_override(tmp_path, tiny_seq
     for kind in STAGE_KINDS:
         assert f"{kind}:" in out.stdout
 
+    # the run selects it with labelprop-infer's main in this process, where the site is on sys.path too
+    # (the listing above is the console script's own discovery)
     run = tmp_path / "run"
-    res = run_cli(
+    res = run_in_process(
         ["labelprop-infer", f"dataset.root={tiny_sequence}", "pipeline=single_scan", "segmenter=constant_class",
-         "segmenter.label=building", f"hydra.run.dir={run}", "progress=false"],
-        env={"PYTHONPATH": str(site)},
+         "segmenter.label=building", f"hydra.run.dir={run}", "progress=false"], monkeypatch, capsys,
     )
     assert res.returncode == 0, res.stderr
     metrics = json.loads((run / "metrics.json").read_text())
