@@ -190,12 +190,20 @@ def main(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     registry = Registry.discover()
     load = os.getloadavg()
+    waymo_files: Dict[str, Any] = {}
+
+    def waymo(tmp: Path, **settings: Any) -> Dict[str, Any]:
+        """The three Waymo settings read the same files: written once (~1 s each), in the first one's folder."""
+        if not waymo_files:
+            waymo_files.update(_waymo(tmp))
+        return dict(waymo_files, **settings)
+
     # label -> (reader, its arguments from (real-data folder, scratch folder))
     setups: Dict[str, Tuple[str, Callable[[Path, Path], Optional[Dict[str, Any]]]]] = {
         "semantickitti": ("semantickitti", _kitti), "semantickitti32": ("semantickitti32", _kitti),
-        "nuscenes": ("nuscenes", _nuscenes), "waymo": ("waymo", lambda _r, t: dict(_waymo(t), returns=[1])),
-        "waymo, no de-skew": ("waymo", lambda _r, t: dict(_waymo(t), returns=[1], deskew=False)),
-        "waymo, both returns": ("waymo", lambda _r, t: _waymo(t)),
+        "nuscenes": ("nuscenes", _nuscenes), "waymo": ("waymo", lambda _r, t: waymo(t, returns=[1])),
+        "waymo, no de-skew": ("waymo", lambda _r, t: waymo(t, returns=[1], deskew=False)),
+        "waymo, both returns": ("waymo", lambda _r, t: waymo(t)),
         "semanticposs": ("semanticposs", lambda _r, t: _semanticposs(t)),
         "parisluco3d": ("parisluco3d", lambda _r, t: _parisluco3d(t)),
         "pandaset pandar64": ("pandaset", lambda r, _t: _pandaset(r, "pandar64")),
