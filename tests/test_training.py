@@ -290,6 +290,30 @@ def test_cli_reports_missing_root(tmp_path, monkeypatch, capsys):
     assert res.stderr.strip().splitlines()[-1].startswith("labelprop: error:")
 
 
+def test_a_missing_dataset_root_is_reported_before_lightning_is_imported(tmp_path):
+    """A missing or wrong data setting costs the user no Lightning import (~5 s) before its error."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from labelprop.api import compose\n"
+        "from labelprop.errors import ConfigError\n"
+        "from labelprop.training.run import train\n"
+        "cfg = compose('train', ['dataset=semantickitti'])\n"
+        "try:\n"
+        f"    train(cfg, out_dir={str(tmp_path / 'run')!r})\n"
+        "except ConfigError as err:\n"
+        "    print('error:', err)\n"
+        "print('lightning imported:', 'pytorch_lightning' in sys.modules)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "error: missing value for dataset.root" in res.stdout
+    assert "lightning imported: False" in res.stdout
+    assert not (tmp_path / "run").exists()  # nothing written for a run that cannot start
+
+
 def test_ddp_two_processes_on_cpu(seq, tmp_path, registry):
     metrics = _train(seq, tmp_path, registry, "trainer.accelerator=cpu", "trainer.devices=2",
                      "trainer.strategy=ddp_spawn", "trainer.max_steps=3", "data.steps_per_epoch=3")
