@@ -290,27 +290,17 @@ def test_cli_reports_missing_root(tmp_path, monkeypatch, capsys):
     assert res.stderr.strip().splitlines()[-1].startswith("labelprop: error:")
 
 
-def test_a_missing_dataset_root_is_reported_before_lightning_is_imported(tmp_path):
+def test_a_missing_dataset_root_is_reported_before_lightning_is_imported(tmp_path, monkeypatch, registry):
     """A missing or wrong data setting costs the user no Lightning import (~5 s) before its error."""
-    import subprocess
     import sys
 
-    code = (
-        "import sys\n"
-        "from labelprop.api import compose\n"
-        "from labelprop.errors import ConfigError\n"
-        "from labelprop.training.run import train\n"
-        "cfg = compose('train', ['dataset=semantickitti'])\n"
-        "try:\n"
-        f"    train(cfg, out_dir={str(tmp_path / 'run')!r})\n"
-        "except ConfigError as err:\n"
-        "    print('error:', err)\n"
-        "print('lightning imported:', 'pytorch_lightning' in sys.modules)\n"
-    )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert "error: missing value for dataset.root" in res.stdout
-    assert "lightning imported: False" in res.stdout
+    from labelprop.api import compose
+    from labelprop.training.run import train
+
+    cfg = compose("train", ["dataset=semantickitti"], registry=registry)
+    monkeypatch.setitem(sys.modules, "pytorch_lightning", None)  # importing it now raises ImportError
+    with pytest.raises(ConfigError, match="missing value for dataset.root"):
+        train(cfg, registry, out_dir=tmp_path / "run")
     assert not (tmp_path / "run").exists()  # nothing written for a run that cannot start
 
 
