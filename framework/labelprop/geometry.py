@@ -30,7 +30,7 @@ import torch
 from labelprop.errors import DataError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from labelprop.stages import FrameCache
+    from labelprop.frame_cache import FrameCache
 
 AXIS_BITS = 21
 """Bits per axis in a packed key (3 x 21 = 63 bits)."""

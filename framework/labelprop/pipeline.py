@@ -27,11 +27,11 @@ from typing import Dict, Optional
 import numpy as np
 
 from labelprop.errors import ConfigError
+from labelprop.frame_cache import FrameCache
 from labelprop.stages import (
     Accumulator,
     Clusterer,
     Densifier,
-    FrameCache,
     Fuser,
     Odometry,
     Propagator,
