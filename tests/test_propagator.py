@@ -11,9 +11,10 @@ from labelprop.builtin.accumulator import VoxelWindowAccumulator
 from labelprop.builtin.propagator import RadiusVotePropagator, RadiusVoteReference
 from labelprop.builtin.propagator.cells import block_sq_dists, radius_blocks
 from labelprop.errors import ConfigError
+from labelprop.frame_cache import FrameCache
 from labelprop.geometry import CellLayout, KeyTable, voxel_coords
 from labelprop.labelsets import load_label_set
-from labelprop.stages import FrameCache, RunContext
+from labelprop.stages import RunContext
 from labelprop.types import ReferenceCloud
 
 LS = load_label_set("semantickitti")
@@ -571,7 +572,7 @@ def test_worker_processes_give_identical_results():
 def test_worker_failure_falls_back_to_this_process(monkeypatch, caplog):
     """No shared memory (or a worker that cannot start): one warning, then the frame and every later
     one run in this process, with the same results."""
-    import labelprop.builtin.propagator.parts as propagator_module
+    import labelprop.builtin.propagator.fast as propagator_module
 
     ref, q = _split_case()
     single = make().propagate(ref, q)

@@ -14,40 +14,31 @@ the 4 table entries next to their voxel key: their result is ``L`` with confiden
 exactly what the full vote gives (no voter in reach: unlabelled, as the vote leaves it). The other
 queries go through the full 27-cell blocks (:func:`~.cells.radius_blocks`), whose candidates out of reach
 of their sub-group's bounding box are dropped first (:func:`~.cells.prune_block`), and a per-row
-``bincount`` vote. With ``workers > 1`` a frame is split over processes (:mod:`.parts`).
+``bincount`` vote. This module prepares the reference (table, voter radii) and hands the queries to
+the query side (:mod:`.query`), in this process or, with ``workers > 1``, split over processes
+(:mod:`.parts`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
-from dataclasses import dataclass
 from typing import Dict, Optional
 
 import numpy as np
 
-from labelprop.builtin.propagator.cells import (
-    CellBlock, CellDirectory, CellLabelRanges, CellPlan, LabelBoxes, block_sq_dists, cell_plan, prune_block,
-    radius_blocks,
-)
+from labelprop.builtin.propagator.parts import share_cells, solve_part, sorted_keys_part, usable_cpus
+from labelprop.builtin.propagator.query import Laps, QueryRule, TableView, Voters, solve_queries
 from labelprop.builtin.propagator.vote import RadiusVote
 from labelprop.errors import ConfigError
-from labelprop.geometry import CellLayout, KeyTable, offsets_of, take_rows, voxel_coords
+from labelprop.geometry import CellLayout, KeyTable, take_rows, voxel_coords
 from labelprop.registry import register
 from labelprop.types import Propagation, ReferenceCloud
-from labelprop.builtin.propagator.parts import propagate_parts, usable_cpus
-from labelprop.workers import SharedArrays, WorkerError, WorkerPool
+from labelprop.workers import SharedArrays, WorkerError, WorkerPool, one_torch_thread
 
 log = logging.getLogger(__name__)
-
-ADJACENT = ((-1, 0), (-2, 1))
-"""Table positions, relative to a query's voxel key, that the first pass reads, in two stages (see
-``_Job.sure_pass``): the nearest first, the next ones only for the queries still open."""
-
-
-PRUNE_MIN_ROWS = 3
-"""Blocks of at least this many query rows drop their unreachable candidates first (:func:`prune_block`)."""
 
 
 @register("propagator", "radius_vote")
@@ -69,7 +60,7 @@ class RadiusVotePropagator(RadiusVote):
 
     After each call, ``step_seconds`` holds the wall time of its steps (``lookup``: the scan's
     voxel keys and table positions; ``reference``, ``plan``, ``label_ranges``, ``label_reach``,
-    ``pass1``, ``pass2``; with workers also ``share``, ``wait`` and ``collect``, see :mod:`.parts`);
+    ``pass1``, ``pass2``; with workers also ``share``, ``wait`` and ``collect``, see :meth:`_propagate_parts`);
     ``labelprop-bench`` reports their medians.
     """
 
@@ -140,7 +131,7 @@ class RadiusVotePropagator(RadiusVote):
 
     def _radii(self, conf: np.ndarray) -> tuple:
         """Per-voter prefilter radii ``(r2, r2_in)`` ``(p,)`` float32 from confidences ``(p,)`` float32
-        (see :class:`_Voters`), in place, one pass per operation."""
+        (see :class:`~.query.Voters`), in place, one pass per operation."""
         mw = np.float32(self.min_weight)
         # the same float32 operations as ratio = max(c, mw) / mw; base = log(ratio) d_p^2; ...
         base = np.maximum(conf, mw)
@@ -161,7 +152,7 @@ class RadiusVotePropagator(RadiusVote):
         return r2, r2_in
 
     def _sorted_reference(self, table: KeyTable, reference: ReferenceCloud, num_classes: int,
-                          shared: Optional[SharedArrays] = None) -> "_Voters":
+                          shared: Optional[SharedArrays] = None) -> "Voters":
         """Reference attributes in table order (so that a block's candidates, runs of consecutive
         table positions, are read sequentially): the reference's own arrays when its rows follow the
         table (:attr:`KeyTable.ordered`, the accumulator's), else one gather per frame; into
@@ -215,7 +206,7 @@ class RadiusVotePropagator(RadiusVote):
         if len(bad) and lab is labels:
             lab = labels.copy()  # never the reference's own labels
         lab[bad] = -1
-        return _Voters(xyz, r2, r2_in, lab, conf, full_reach=other is not None)
+        return Voters(xyz, r2, r2_in, lab, conf, full_reach=other is not None)
 
     def propagate(self, reference: ReferenceCloud, points: np.ndarray) -> Propagation:
         """``points`` ``(N, 3)`` float32 world frame -> labels ``(N,)`` int64, confidences ``(N,)`` float32.
@@ -230,14 +221,14 @@ class RadiusVotePropagator(RadiusVote):
         self.step_seconds = {}
         if n == 0 or len(reference) == 0 or self.radius <= 0:
             return out
-        lap = _Laps(self.step_seconds)
+        lap = Laps(self.step_seconds)
         C = self.context.label_set.num_classes
         table, grid = self._table(reference)
         parts = self.workers if (self.workers > 1 and n >= self.parallel_min_queries
                                  and not self._parallel_failed) else 1
         if parts > 1:
             try:
-                return propagate_parts(self, table, grid, reference, points, out, parts, lap)
+                return self._propagate_parts(table, grid, reference, points, out, parts, lap)
             except (OSError, RuntimeError) as err:  # no shared memory; a worker that cannot start, died or raised
                 lines = [line.strip() for line in str(err).splitlines() if line.strip()] or [type(err).__name__]
                 # a worker's traceback ends with its exception; other errors say it first
@@ -247,7 +238,7 @@ class RadiusVotePropagator(RadiusVote):
                 self.close()
                 out = Propagation.unlabelled(n)
                 self.step_seconds = {}
-                lap = _Laps(self.step_seconds)
+                lap = Laps(self.step_seconds)
         lookup = table.lookup(points, grid, cache=self.frame_cache)  # the finite points in voxel-key order, with table positions
         rows_f = lookup.rows
         lap("lookup")
@@ -256,7 +247,80 @@ class RadiusVotePropagator(RadiusVote):
         voters = self._sorted_reference(table, reference, C)
         lap("reference")
         queries = take_rows(points, rows_f)
-        solve_queries(self, _TableView.of(table), grid, queries, lookup.keys, lookup.pos, rows_f, voters, out, lap)
+        solve_queries(self.query_rule(), TableView.of(table), grid, queries, lookup.keys, lookup.pos, rows_f, voters,
+                      out, lap)
+        return out
+
+    def query_rule(self) -> QueryRule:
+        """The vote's numbers the query side reads (:class:`~.query.QueryRule`), with the bound label set's."""
+        ls = self.context.label_set
+        return QueryRule(radius=self.radius, d_p=self.d_p, min_weight=self.min_weight, kernel=self.kernel,
+                         confidence=self.confidence, sure_votes=self.sure_votes, max_pairs=self.max_pairs,
+                         num_classes=ls.num_classes, is_dynamic=np.asarray(ls.is_dynamic, bool))
+
+    def _propagate_parts(self, table: KeyTable, grid: float, reference: ReferenceCloud, points: np.ndarray,
+                         out: Propagation, parts: int, lap: Laps) -> Propagation:
+        """The frame over ``parts`` processes, all reading its arrays from shared memory (:mod:`.parts`).
+        A worker sorts the scan by voxel key (:func:`~.parts.sorted_keys_part`) while this process
+        shares the table's keys, the reference, the cell directory and the label ranges; then this one
+        does part 0 of the query side, the workers the others (:func:`~.parts.solve_part`), each
+        finding its queries' table positions and writing its results into shared memory. The whole
+        lookup is then kept for the accumulator's insert. Steps timed besides the query side's:
+        ``lookup`` (the hand-over of the scan and what is left to wait of its sort), ``share`` (the
+        output arrays), ``wait`` (for the workers after this one's part), ``collect`` (the results back)."""
+        if self._shared is None:
+            self._shared = SharedArrays()
+            self._pool = WorkerPool(self.workers - 1)
+        sh = self._shared
+        with one_torch_thread():  # one core per process while both run
+            m = len(table)
+            sh.array("cell_keys", (m,), np.int64)  # sized for the most cells: the used length comes back
+            sh.array("starts", (m + 1,), np.int64)
+            for name, dtype in (("lk_rows", np.int64), ("lk_keys", np.int64), ("lk_pos", np.int64), ("lk_hit", bool)):
+                sh.array(name, (len(points),), dtype)  # the scan's lookup, which every part reads
+            lookup = table.remembered_lookup(points, grid, self.frame_cache)
+            pending = contextlib.nullcontext()  # looked up before on this table (by this process)
+            located = lookup is not None  # else each part finds its own queries' table positions
+            if not located:
+                sh.put("points", points)  # the worker's keys read them, then every part its queries
+                pending = self._pool.run(sorted_keys_part, sh, 2, layout=table.layout.k, grid=grid)
+                lap("lookup")  # the lookup's share of the frame: handing the scan over, then waiting
+            with pending:
+                if not located:
+                    sh.put("table_keys", table.keys)
+                voters = self._sorted_reference(table, reference, self.context.label_set.num_classes, shared=sh)
+                lap("reference")
+                cells = share_cells(table, voters.voter_labels, self.confidence, sh)
+                lap("label_ranges")
+                v = sh.views()
+                if not located:
+                    (found,) = pending.wait()
+                else:
+                    found = len(lookup.rows)
+                    v["lk_rows"][:found], v["lk_keys"][:found], v["lk_pos"][:found] = lookup.rows, lookup.keys, lookup.pos
+            lap("lookup")
+            if not found:
+                return out
+            if located:  # each part gathers its own queries from the scan
+                sh.put("points", points)
+            sh.array("out_labels", (len(points),), np.int64).fill(-1)
+            sh.array("out_conf", (len(points),), np.float32).fill(0.0)
+            lap("share")
+            task = dict(rule=self.query_rule(), layout=table.layout.k, grid=grid, table_size=len(table), cells=cells,
+                        found=found, located=located, full_reach=voters.full_reach)
+            with self._pool.run(solve_part, sh, parts, **task) as pending:
+                solve_part(sh.views(), {}, 0, parts, lap=lap, **task)
+                t0 = time.perf_counter()
+                pending.wait()
+                self.step_seconds["wait"] = time.perf_counter() - t0
+                lap.last = time.perf_counter()
+        views = sh.views()
+        out.labels[:] = views["out_labels"]
+        out.confidences[:] = views["out_conf"]
+        if not located:  # the whole lookup, now that every part has placed its queries: the insert reuses it
+            table.remember_lookup(points, grid, *(views[k][:found].copy() for k in ("lk_rows", "lk_keys", "lk_pos", "lk_hit")),
+                                  cache=self.frame_cache)
+        lap("collect")
         return out
 
     def worker_cpu_seconds(self) -> float:
@@ -276,282 +340,3 @@ class RadiusVotePropagator(RadiusVote):
         state = dict(self.__dict__)
         state.update(_pool=None, _shared=None)  # processes and segments stay with their owner
         return state
-
-    def _reachable_labels(self, table: KeyTable, plan: CellPlan, voters: "_Voters", q_t: np.ndarray,
-                          cell_range) -> tuple:
-        """Per query ``(n,)`` int64 the smallest and largest label of the voters that may reach it.
-
-        A group whose 27 cells hold one voter label gives it to all its queries; in the other groups
-        each query tests the per-cell, per-label boxes of its 27 cells (:class:`LabelBoxes`) against
-        the search radius, a few dozen boxes instead of hundreds of candidates, which proves a
-        single label for more queries than the 27-cell test alone. No voter in reach: ``max < 0``."""
-        gcount = plan.gcount
-        q_min = np.empty(len(plan.order), np.int64)
-        q_max = np.empty(len(plan.order), np.int64)
-        q_min[plan.order] = np.repeat(plan.label_min, gcount)
-        q_max[plan.order] = np.repeat(plan.label_max, gcount)
-        mixed = np.flatnonzero((plan.label_max >= 0) & (plan.label_min != plan.label_max))
-        if len(mixed):
-            directory = table.directory()
-            # each box reaches as far as its farthest-reaching voter (the prefilter radii r2, which hold
-            # their float32 margin): low-confidence voters reach less than the radius
-            boxes = LabelBoxes.of(directory, voters.xyz_t, voters.voter_labels, cell_range,
-                                  cells=plan.cells_of(mixed, len(directory.cell_keys)),
-                                  reach2=None if voters.full_reach else voters.r2)
-            # the reach of any vote (the prefilter radii are capped at radius^2), with a float32 margin
-            reach = self.radius * self.radius * (1 + 1e-4) + 1e-6
-            rows, lmin, lmax = boxes.reachable_range(plan, mixed, q_t, reach)
-            q_min[rows], q_max[rows] = lmin, lmax
-        return q_min, q_max
-
-
-def solve_queries(prop: RadiusVotePropagator, table: "_TableView", grid: float, queries: np.ndarray,
-                  keys: np.ndarray, pos: np.ndarray, rows: np.ndarray, voters: "_Voters", out: Propagation,
-                  lap: "_Laps", ranges: Optional[CellLabelRanges] = None) -> None:
-    """The query side of a frame for ``queries`` ``(n, 3)`` float32 in voxel-key order (whole groups:
-    all the queries of a cell or none): the cell plan, the label ranges and reach, then both passes.
-    ``keys``, ``pos`` ``(n,)`` int64: their voxel keys and table positions; ``rows`` ``(n,)`` int64
-    their rows in the scan, where ``out`` receives their labels and confidences. ``ranges``: the
-    voters' per-cell label ranges when already computed (a split frame computes them once)."""
-    q_t = queries.T.copy()
-    plan = cell_plan(table, grid, queries, prop.radius, sorted_keys=keys)
-    lap("plan")
-    q_min = q_max = None
-    if prop.confidence == "sum":
-        if ranges is None:
-            ranges = CellLabelRanges.of(table.directory(), voters.voter_labels)
-        plan = plan.with_labels(table, voters.voter_labels, ranges)
-        lap("label_ranges")
-        q_min, q_max = prop._reachable_labels(table, plan, voters, q_t, ranges.cell_range)
-        lap("label_reach")
-    _Job(prop, table, grid, queries, q_t, rows, voters, out, np.zeros(len(rows), bool), pos, q_min, q_max).run(plan, lap)
-
-
-@dataclass
-class _TableView:
-    """What the query side reads of a :class:`KeyTable`: its layout, cell directory and size (so that
-    workers need only the directory, not the table's keys and slots)."""
-
-    layout: "CellLayout"
-    _directory: "CellDirectory"
-    size: int
-
-    @staticmethod
-    def of(table: KeyTable) -> "_TableView":
-        return _TableView(table.layout, table.directory(), len(table))
-
-    def directory(self) -> "CellDirectory":
-        return self._directory
-
-    def __len__(self) -> int:
-        return self.size
-
-
-class _Laps:
-    """Wall time of consecutive steps: ``lap(name)`` adds the seconds since the previous lap to
-    ``seconds[name]`` (the propagator's :attr:`RadiusVotePropagator.step_seconds`)."""
-
-    def __init__(self, seconds: dict) -> None:
-        self.seconds = seconds
-        self.last = time.perf_counter()
-
-    def __call__(self, name: str) -> None:
-        now = time.perf_counter()
-        self.seconds[name] = self.seconds.get(name, 0.0) + now - self.last
-        self.last = now
-
-
-@dataclass
-class _Voters:
-    """The reference in table order (see ``_sorted_reference``).
-
-    ``xyz_t (3, M) float32``; ``r2 (M,) float32``: per-point prefilter radius, the
-    squared distance beyond which its vote cannot pass ``min_weight``, padded by a
-    rounding margin and capped at the search radius (-1 for points that cannot
-    vote: unknown label, ``c <= min_weight``); ``r2_in (M,) float32``: the squared
-    distance within which its vote passes for sure (-1 likewise); ``voter_labels (M,)
-    int64`` (-1 where invalid); ``conf (M,) float32``. ``full_reach``: most voters have confidence 1
-    and reach the whole radius (the oracle's labels, sure votes): then the label boxes' own reach
-    (``reach2``) proves nothing the radius does not, and is left out.
-    """
-
-    xyz_t: np.ndarray
-    r2: np.ndarray
-    r2_in: np.ndarray
-    voter_labels: np.ndarray
-    conf: np.ndarray
-    full_reach: bool = False
-
-
-@dataclass
-class _Job:
-    """One frame's vote: pass 1 (:meth:`sure_pass`) then pass 2 (:meth:`vote`) over a :class:`CellPlan`."""
-
-    prop: RadiusVotePropagator
-    table: KeyTable
-    grid: float
-    queries: np.ndarray  # (n, 3) float32 finite query points
-    q_t: np.ndarray  # (3, n) float32
-    rows_f: np.ndarray  # (n,) int64 their rows in the scan
-    voters: _Voters
-    out: Propagation
-    done: np.ndarray  # (n,) bool, resolved by a shortcut
-    q_pos: np.ndarray  # (n,) int64 searchsorted position of each query's voxel key in the table
-    q_min: Optional[np.ndarray] = None  # (n,) int64 label range of the voters in reach (confidence="sum")
-    q_max: Optional[np.ndarray] = None
-
-    def run(self, plan: CellPlan, lap: "_Laps") -> None:
-        p = self.prop
-        if self.q_max is not None:
-            self.done |= self.q_max < 0  # no voter in reach: stays unlabelled, as the full vote leaves it
-            self.sure_pass(plan)
-            # the same queries' indices (rows stay valid for rows_f and q_t); the vote reads the queries'
-            # label ranges, not the blocks': only the candidate columns are kept
-            plan = plan.subset(~self.done, only=("col_lo", "col_cnt"))
-            lap("pass1")
-        for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs, plan=plan):
-            self.vote(block)
-        lap("pass2")
-
-    def sure_pass(self, plan: CellPlan) -> None:
-        """Pass 1, for the queries whose voters in reach all carry one label L ("uniform"): one with
-        ``sure_votes`` sure votes (d^2 <= r2_in) is labelled L with confidence min(sum, 1) = 1, whatever
-        the other voters add. The candidates are the table entries next to the query's voxel key
-        (``ADJACENT``): in key order these are its own voxel and the voxels above, below or beside it
-        in its cell, a few cm away: on a dense reference these decide most uniform queries. On a
-        sparse one (a few scans, far from the sensor) many stay open, so the rest then read their
-        whole own cell, and only those still open go to :meth:`vote`."""
-        m = len(self.table)
-        rows = np.flatnonzero((self.q_min == self.q_max) & ~self.done)
-        if not len(rows) or not m:
-            return
-        xyz_t, r2_in = self.voters.xyz_t, self.voters.r2_in
-        sure = np.zeros(len(rows), np.int32)
-        for stage in ADJACENT:  # the nearest entries first; later ones only for the queries still open
-            pos = self.q_pos[rows]
-            q = [np.take(self.q_t[ax], rows, mode="clip") for ax in range(3)]
-            for off in stage:
-                at = pos + off
-                inside = (at >= 0) & (at < m)
-                np.clip(at, 0, m - 1, out=at)
-                d2 = None
-                for ax in range(3):  # the same float32 operations as block_sq_dists
-                    diff = np.take(xyz_t[ax], at, mode="clip") - q[ax]
-                    diff *= diff
-                    d2 = diff if d2 is None else d2 + diff
-                sure += inside & (d2 <= np.take(r2_in, at, mode="clip"))
-            decided = sure >= self.prop.sure_votes
-            # positions, not boolean masks: numpy compresses by a scattered mask several times slower
-            settled, still = np.take(rows, np.flatnonzero(decided)), np.flatnonzero(~decided)
-            self.settle_uniform(settled)
-            self.done[settled] = True
-            rows, sure = np.take(rows, still), np.take(sure, still)
-            if not len(rows):
-                return
-        # a sparse reference (few scans, far from the sensor) often has no close neighbours in key order:
-        # the rest try their whole own cell before the 27-cell blocks of pass 2
-        active = np.zeros(len(self.done), bool)
-        active[rows] = True
-        p = self.prop
-        for block in radius_blocks(self.table, self.grid, self.queries, p.radius, p.max_pairs,
-                                   plan=plan.subset(active).own_cells(self.table)):
-            d2 = block_sq_dists(block, self.q_t, np.take(xyz_t, block.cand, axis=1, mode="clip"))
-            resolved = self.resolve_uniform(block, d2, np.ones(block.rows.shape, bool))
-            self.done[block.rows[resolved]] = True
-
-    def settle_uniform(self, rows: np.ndarray) -> None:
-        """Label uniform queries ``rows`` ``(r,)`` int64 with their single label in reach (-1 when dynamic),
-        confidence 1."""
-        lab = np.take(self.q_max, rows)
-        ok = np.flatnonzero(~np.take(self.prop.context.label_set.is_dynamic, lab))
-        sel = np.take(self.rows_f, np.take(rows, ok))
-        self.out.labels[sel] = np.take(lab, ok)
-        self.out.confidences[sel] = 1.0
-
-    def resolve_uniform(self, block: CellBlock, d2: np.ndarray, uniform: np.ndarray) -> np.ndarray:
-        """The uniform-label shortcut on a block: ``(k, s)`` bool, the rows of the block set in
-        ``uniform`` ``(k, s)`` with at least ``sure_votes`` sure votes (d^2 <= r2_in) among the block's
-        candidates (``d2`` ``(k, Cn)``), settled by :meth:`settle_uniform`. Sub-groups without candidates
-        (all pruned) have no sure vote."""
-        filled = block.counts > 0
-        sure = np.zeros(block.rows.shape, np.int32)
-        if filled.any():  # reduceat over the non-empty segments only (an empty one would read its neighbour)
-            sure[:, filled] = np.add.reduceat(d2 <= np.take(self.voters.r2_in, block.cand, mode="clip")[None, :],
-                                              offsets_of(block.counts)[filled], axis=1, dtype=np.int32)
-        resolved = uniform & (sure >= self.prop.sure_votes)
-        self.settle_uniform(block.rows[resolved])
-        return resolved
-
-    def vote(self, block: CellBlock) -> None:
-        """The full vote over a block's 27-cell candidates."""
-        p, v, out = self.prop, self.voters, self.out
-        C = p.context.label_set.num_classes
-        dynamic = p.context.label_set.is_dynamic
-        neg_scale = np.float32(-1.0 / (p.d_p * p.d_p))
-        kernel = np.exp if p.kernel == "exp" else np.exp2
-        mw = np.float32(p.min_weight)
-        # most candidates of the 27 cells reach no query of their sub-group (58 % with the oracle's full
-        # radii, 80 % with a network's smaller ones): drop them before the (k, Cn) distances, where
-        # the k rows cost more than the pruning's ~7 passes per axis
-        cand_t = np.take(v.xyz_t, block.cand, axis=1, mode="clip")
-        r2_c = np.take(v.r2, block.cand, mode="clip")
-        if block.rows.shape[0] >= PRUNE_MIN_ROWS:
-            block, cand_t, r2_c = prune_block(block, self.q_t, cand_t, r2_c)
-        cand = block.cand
-        d2 = block_sq_dists(block, self.q_t, cand_t)  # (k, Cn)
-        conf_c = np.take(v.conf, cand, mode="clip")
-        # (Cn,) sub-group * C + label; candidates that cannot vote (label -1) have r2 < 0 and are never read
-        code_c = block.owner(C)
-        code_c += np.take(v.voter_labels, cand, mode="clip")
-        k, s = block.rows.shape
-        nc = k * s
-        resolved = None
-        if self.q_max is not None:
-            # rows whose voters in reach all carry one label L and that have enough sure votes among all
-            # their candidates need no weights: the label is L and the clipped summed weight is 1
-            uniform = self.q_min[block.rows] == self.q_max[block.rows]  # (k, s)
-            if uniform.any():
-                resolved = self.resolve_uniform(block, d2, uniform)
-                if not resolved.any():
-                    resolved = None
-        sums = np.zeros((k, s, C), np.float64)
-        csum = np.zeros((k, s, C), np.float64) if p.confidence == "mean" else None
-        cnt = np.zeros((k, s, C), np.int64) if p.confidence == "mean" else None
-        for j in range(k):  # row j of the block: its bins are sums[j] (sub-group, label)
-            if resolved is None:
-                cc = np.flatnonzero(d2[j] <= r2_c)
-            elif resolved[j].all():
-                continue
-            else:
-                open_c = np.repeat(~resolved[j], block.counts)  # candidates of unresolved sub-groups
-                cc = np.flatnonzero((d2[j] <= r2_c) & open_c)
-            if not len(cc):
-                continue
-            # the same float32 operations as weights(): conf * K(-(d2 / d_p^2))
-            w = np.take(d2[j], cc, mode="clip")
-            np.multiply(w, neg_scale, out=w)
-            kernel(w, out=w)
-            cj = np.take(conf_c, cc, mode="clip")
-            np.multiply(cj, w, out=w)
-            idx = np.take(code_c, cc, mode="clip")
-            keep = w > mw
-            if not keep.all():
-                idx, w, cj = idx[keep], w[keep], cj[keep]
-            sums[j] = np.bincount(idx, weights=w, minlength=s * C).reshape(s, C)
-            if csum is not None:
-                csum[j] = np.bincount(idx, weights=cj, minlength=s * C).reshape(s, C)
-                cnt[j] = np.bincount(idx, minlength=s * C).reshape(s, C)
-        sums = sums.reshape(nc, C)
-        best = sums.argmax(axis=1)
-        pick = np.arange(nc), best
-        best_w = sums[pick]
-        good = (best_w > 0) & ~dynamic[best]
-        if p.confidence == "sum":
-            cval = np.minimum(best_w, 1.0)
-        else:
-            csum_b = csum.reshape(nc, C)[pick]
-            cnt_b = cnt.reshape(nc, C)[pick]
-            cval = np.where(cnt_b > 0, csum_b / np.maximum(cnt_b, 1), 0.0)
-        sel = self.rows_f[block.rows.ravel()[good]]
-        out.labels[sel] = best[good]
-        out.confidences[sel] = cval[good].astype(np.float32)
