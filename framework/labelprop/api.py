@@ -26,7 +26,8 @@ def compose(config_name: str, overrides: Sequence[str] = (), registry: Optional[
     from hydra import initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
 
-    from labelprop.apps.common import CONFIG_PACKAGE, check_stage_choices, store_configs
+    from labelprop.apps.common import check_stage_choices, store_configs
+    from labelprop.apps.preflight import CONFIG_PACKAGE
 
     registry = registry or Registry.discover()
     store_configs(registry)
@@ -48,7 +49,7 @@ def infer(
     from omegaconf import OmegaConf
 
     from labelprop.apps.build import build_dataset, build_evaluation, build_pipeline
-    from labelprop.apps.common import write_json
+    from labelprop.io.atomic import write_json
     from labelprop.runner import OutputOptions, run_sequences
 
     cfg = compose("infer", overrides, registry)

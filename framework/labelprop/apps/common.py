@@ -7,7 +7,6 @@ import contextlib
 import datetime
 import errno
 import importlib.resources
-import json
 import logging
 import os
 import secrets
@@ -20,7 +19,7 @@ from pathlib import Path
 from typing import Any, Callable, Dict, Iterator, List, Optional
 
 from labelprop.allocator import keep_freed_memory
-from labelprop.apps.preflight import AppSpec, _ddp_child, guard_run_dir, preflight
+from labelprop.apps.preflight import CONFIG_PACKAGE, AppSpec, _ddp_child, guard_run_dir, preflight
 from labelprop.errors import LabelpropError, PluginError
 from labelprop.io.atomic import write_text as atomic_write_text
 from labelprop.registry import KINDS, Registry, unknown_choice_message
@@ -28,7 +27,6 @@ from labelprop.training.options import store_train_schema
 
 log = logging.getLogger("labelprop")
 
-CONFIG_PACKAGE = "labelprop.conf"
 RUN_STAMP_VARIABLE = "LABELPROP_RUN_STAMP"
 
 
@@ -273,20 +271,3 @@ def run_dir() -> Path:
         return Path(HydraConfig.get().runtime.output_dir)
     except ValueError:  # not under Hydra (direct calls from tests)
         return Path(os.getcwd())
-
-
-def write_json(path: Path, data: Dict[str, Any]) -> None:
-    """``data`` as indented JSON, written atomically and durably (metrics.json, bench.json)."""
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n", durable=True)
-
-
-def _json_default(obj: Any) -> Any:
-    import numpy as np
-
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")

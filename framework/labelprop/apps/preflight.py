@@ -24,6 +24,9 @@ from labelprop.errors import ConfigError
 from labelprop.io.atomic import is_temporary
 from labelprop.registry import KINDS, Registry
 
+CONFIG_PACKAGE = "labelprop.conf"
+"""The package holding the Hydra config tree (``conf/``, shipped as ``labelprop.conf``)."""
+
 log = logging.getLogger("labelprop")
 
 HYDRA_FLAGS_WITHOUT_RUN = ("-h", "--help", "--hydra-help", "-c", "--cfg", "-i", "--info", "-sc",
@@ -165,8 +168,6 @@ def check_composition(config_name: str, spec: AppSpec, cmd: CommandLine, registr
     from hydra import compose, initialize_config_module
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
-
-    from labelprop.apps.common import CONFIG_PACKAGE
 
     first = None
     with initialize_config_module(config_module=CONFIG_PACKAGE, version_base="1.3", job_name=spec.name):

@@ -11,14 +11,14 @@ from __future__ import annotations
 
 from typing import Any, Dict, Optional
 
-from labelprop.apps.common import run_app
+from labelprop.apps.common import run_app, run_dir
 from labelprop.apps.preflight import AppSpec
 
 
 def task(cfg: Any, registry: Any) -> Optional[Dict[str, Any]]:
     from labelprop.training.run import train
 
-    return train(cfg, registry)
+    return train(cfg, registry, out_dir=run_dir())
 
 
 def main() -> None:

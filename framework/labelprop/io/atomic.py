@@ -12,10 +12,11 @@ folder does not confuse with an output (:func:`is_temporary`).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import secrets
 from pathlib import Path
-from typing import IO, Iterator, Union
+from typing import IO, Any, Dict, Iterator, Union
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -94,3 +95,20 @@ def write_text(path: PathLike, text: str, durable: bool = False) -> None:
     """``path.write_text(text)`` in UTF-8, atomically (see :func:`atomic_write`)."""
     with atomic_write(path, "w", durable=durable) as fh:
         fh.write(text)
+
+
+def write_json(path: Path, data: Dict[str, Any]) -> None:
+    """``data`` as indented JSON, written atomically and durably (metrics.json, bench.json)."""
+    write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n", durable=True)
+
+
+def _json_default(obj: Any) -> Any:
+    import numpy as np  # imported here: writing JSON needs no numpy unless the data holds its values
+
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")

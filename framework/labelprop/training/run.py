@@ -27,6 +27,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from labelprop.errors import ConfigError
+from labelprop.io.atomic import write_json
 
 log = logging.getLogger(__name__)
 
@@ -160,8 +161,8 @@ def _throughput(module: Any, batch_size: int, world: int) -> Dict[str, Optional[
 
 
 def train(cfg: Any, registry: Any = None, out_dir: Optional[Path] = None) -> Dict[str, Any]:
-    """Train per ``cfg``; returns (and writes) the metrics dict."""
-    from labelprop.apps.common import run_dir, write_json
+    """Train per ``cfg`` into ``out_dir`` (default: the working directory; ``labelprop-train`` gives
+    its run dir); returns (and writes there) the metrics dict."""
     from labelprop.labelsets import load_label_set
     from labelprop.training.options import DataOptions, LossOptions, OptimOptions
 
@@ -184,7 +185,7 @@ def train(cfg: Any, registry: Any = None, out_dir: Optional[Path] = None) -> Dic
     from labelprop.training.datamodule import LabelpropDataModule
     from labelprop.training.module import SegmenterModule
 
-    out = Path(out_dir) if out_dir is not None else run_dir()
+    out = Path(out_dir) if out_dir is not None else Path.cwd()
     out.mkdir(parents=True, exist_ok=True)
     ckpt_dir = out / "checkpoints"
     seed = int(cfg.seed)
