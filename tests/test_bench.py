@@ -41,6 +41,9 @@ def test_bench_writes_every_suite(tmp_path):
     cal = geo["calibration_ms"]
     assert cal["start"] > 0 and cal["end"] > 0
     assert f"a fixed numpy workload took {cal['start']:.1f} ms before the frames" in out
+    # and with both cores running it at once: a second core taken elsewhere shows there
+    assert cal["both_cores_start"] > 0 and cal["both_cores_end"] > 0
+    assert f"on both cores at once {cal['both_cores_start']:.1f} and {cal['both_cores_end']:.1f} ms" in out
     # and the picture of what dominates, beside the figures
     from labelprop.viz import read_png
 
@@ -114,3 +117,16 @@ def test_ab_tool_checks_out_a_git_revision(tmp_path):
     assert not multiprocessing.active_children()
     after = subprocess.run(["git", "-C", str(root), "worktree", "list"], capture_output=True, text=True).stdout
     assert after == before  # the temporary worktree is gone
+
+
+def test_the_machine_check_says_when_the_second_core_was_taken():
+    """The one-core check cannot see another tenant on the second core (a run at half the cores
+    read the same one-core figure); the both-cores figure can, and the summary says so."""
+    from labelprop.bench.geometric import SECOND_CORE_BUSY, calibration_figures, check_line
+
+    free = calibration_figures({"one_core": 30.0, "both_cores": 33.0}, {"one_core": 31.0, "both_cores": 34.0})
+    assert free == {"start": 30.0, "end": 31.0, "both_cores_start": 33.0, "both_cores_end": 34.0}
+    assert "both cores free" in check_line(free, "frames")
+    taken = dict(free, both_cores_end=31.0 * (SECOND_CORE_BUSY + 0.3))
+    assert "the second core was busy elsewhere" in check_line(taken, "frames")
+    assert "both cores" not in check_line({"start": 30.0, "end": 31.0}, "frames")  # older figures

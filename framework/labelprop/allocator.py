@@ -3,8 +3,8 @@
 A frame allocates and frees the same large temporaries (the network's gathers, the propagator's
 candidate arrays, the voxel keys: 1-60 MB each). By default glibc serves blocks above a dynamic
 threshold with ``mmap`` and trims the top of the heap when more than twice that is free, so the next
-frame faults the same pages in again: on the 2-core machine of docs/performance.md that costs
-10-20 % of a 3DLabelProp frame. :func:`keep_freed_memory` raises both thresholds once per process
+frame faults the same pages in again (what that costs a frame: docs/performance.md, "Whole frame").
+:func:`keep_freed_memory` raises both thresholds once per process
 (the apps call it before Hydra starts). Memory is still freed to the allocator and reused; the
 process's resident size stays near its peak instead of shrinking between frames.
 

@@ -25,6 +25,7 @@ import logging
 import math
 import resource
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Dict, Iterator, List, Optional
 
@@ -148,27 +149,73 @@ def reference_propagator(prop: RadiusVotePropagator) -> RadiusVoteReference:
     return ref
 
 
-def calibration_ms(repeats: int = 5, seed: int = 0) -> float:
+def calibration_ms(repeats: int = 5, seed: int = 0, threads: int = 1) -> float:
     """Median ms of a fixed numpy workload like the stages' passes (random gathers, a sort, a sorted
     search, elementwise passes over 1M elements). Shared CPUs drift in speed within minutes, so the
-    bench times it before and after the frames: two runs compare fairly only when it agrees."""
+    bench times it before and after the frames: two runs compare fairly only when it agrees.
+
+    With ``threads > 1`` that many threads run it at once (numpy leaves the GIL in these passes) and
+    the slowest thread's median is returned: close to the one-thread figure when the machine gives
+    the bench that many cores, up to ``threads`` times it when other work holds them (a second core
+    taken elsewhere halves what the propagator's two processes and the pipeline's two threads get,
+    which the one-thread figure cannot show)."""
     rng = np.random.default_rng(seed)
     n = 1 << 20
     keys = np.sort(rng.integers(0, 1 << 40, n))
     needles = np.sort(rng.integers(0, 1 << 40, n // 8))
     perm = rng.permutation(n)
     x = rng.random(n, dtype=np.float32)
-    laps = []
-    for _ in range(max(1, int(repeats))):
-        t0 = time.perf_counter()
-        y = np.take(x, perm)
-        np.searchsorted(keys, needles)
-        np.argsort(perm[: n // 4], kind="stable")
-        y *= y
-        np.exp(-y, out=y)
-        np.flatnonzero(y > 0.5)
-        laps.append(time.perf_counter() - t0)
-    return _median_ms(laps)
+
+    def laps() -> List[float]:
+        out = []
+        for _ in range(max(1, int(repeats))):
+            t0 = time.perf_counter()
+            y = np.take(x, perm)
+            np.searchsorted(keys, needles)
+            np.argsort(perm[: n // 4], kind="stable")
+            y *= y
+            np.exp(-y, out=y)
+            np.flatnonzero(y > 0.5)
+            out.append(time.perf_counter() - t0)
+        return out
+
+    if threads <= 1:
+        return _median_ms(laps())
+    with ThreadPoolExecutor(max_workers=threads) as pool:  # reads only the arrays above
+        runs = [job.result() for job in [pool.submit(laps) for _ in range(threads)]]
+    return max(_median_ms(r) for r in runs)
+
+
+SECOND_CORE_BUSY = 1.5
+"""Both-cores check over the one-core one above which the summary says the second core was taken:
+on the idle 2-core machine the ratio reads 1.0-1.3 (memory bandwidth is shared), with the other
+core fully taken it would read ~2."""
+
+
+def machine_check(seed: int = 0) -> Dict[str, float]:
+    """``{"one_core": ms, "both_cores": ms}``: :func:`calibration_ms` on one thread, then on two at once."""
+    return {"one_core": calibration_ms(seed=seed), "both_cores": calibration_ms(seed=seed, threads=2)}
+
+
+def check_line(cal: Dict[str, float], what: str) -> str:
+    """The summary's machine-check line for ``calibration_ms`` figures (``start``, ``end`` and, when
+    timed, ``both_cores_start``, ``both_cores_end``), ``what``: what ran in between."""
+    line = (f"  machine check: a fixed numpy workload took {cal['start']:.1f} ms before the {what} and "
+            f"{cal['end']:.1f} ms after")
+    line += " (runs compare fairly when these agree)"
+    if "both_cores_start" in cal and "both_cores_end" in cal:
+        ratio = max(cal["both_cores_start"] / cal["start"], cal["both_cores_end"] / cal["end"])
+        verdict = ("the second core was busy elsewhere: the run had less than two cores" if ratio > SECOND_CORE_BUSY
+                   else "both cores free")
+        line += (f"; on both cores at once {cal['both_cores_start']:.1f} and {cal['both_cores_end']:.1f} ms "
+                 f"({ratio:.2f}x, {verdict})")
+    return line
+
+
+def calibration_figures(before: Dict[str, float], after: Dict[str, float]) -> Dict[str, float]:
+    """The ``calibration_ms`` entry of the figures from two :func:`machine_check` results."""
+    return {"start": before["one_core"], "end": after["one_core"],
+            "both_cores_start": before["both_cores"], "both_cores_end": after["both_cores"]}
 
 
 def _median_ms(values: List[float]) -> float:
@@ -239,7 +286,7 @@ def run(
     frame_wall: List[float] = []
     frame_cpu: List[float] = []
     baseline_inputs: List[tuple] = []
-    calibration = {"start": calibration_ms(seed=seed)}
+    check_before = machine_check(seed=seed)
     for i, scan in enumerate(tqdm(scans, total=frames, desc="geometric bench", unit="frame", disable=None)):
         ref = pipe.accumulator.reference()
         # CPU of this process and of the propagator's worker processes
@@ -266,7 +313,7 @@ def run(
         residual.append(len(res.propagation.residual))
         if len(ref):  # the last frames' inputs for the baselines, timed after the frames
             baseline_inputs = (baseline_inputs + [(res.points_world, res.propagation.residual)])[-baseline_frames:]
-    calibration["end"] = calibration_ms(seed=seed)
+    calibration = calibration_figures(check_before, machine_check(seed=seed))
     # the baselines after the measured frames, so that their seconds-long runs disturb none of them:
     # both propagations on the final reference (identical work for both), K-means on each frame's residual
     ref_now = pipe.accumulator.reference()
@@ -401,8 +448,7 @@ def summary(figures: Dict[str, object]) -> str:
                      f"({cpu / wall:.2f} cores busy)")
     cal = figures.get("calibration_ms") or {}
     if cal:
-        lines.append(f"  machine check: a fixed numpy workload took {cal['start']:.1f} ms before the frames and "
-                     f"{cal['end']:.1f} ms after (runs compare fairly when these agree)")
+        lines.append(check_line(cal, "frames"))
     base = figures["baselines"]
     if base.get("propagation_speedup"):
         lines.append(f"  propagation vs radius_vote_reference: {base['propagation_speedup']:.1f}x "

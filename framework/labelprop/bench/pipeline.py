@@ -43,6 +43,7 @@ from typing import Dict, Iterator, List, Optional, Sequence
 
 import numpy as np
 
+from labelprop.bench.geometric import calibration_figures, check_line, machine_check
 from labelprop.errors import ConfigError
 from labelprop.progress import FrameProgress
 
@@ -435,9 +436,7 @@ def run(
     }
     import torch
 
-    from labelprop.bench.geometric import calibration_ms
-
-    figures["calibration_ms"] = {"start": calibration_ms()}
+    check_before = machine_check()
     with torch_threads(threads):
         figures["torch_threads"] = torch.get_num_threads()
         for name in odometry:
@@ -447,7 +446,7 @@ def run(
             log.info("pipeline bench: %s (%s, checkpoint %s) over %d frames", method, segmenter, ckpt or "none", frames)
             figures["methods"][method] = run_method(method, root, frames, warm, [*common, *overrides],
                                                     {"device": device, "checkpoint": ckpt})
-    figures["calibration_ms"]["end"] = calibration_ms()
+    figures["calibration_ms"] = calibration_figures(check_before, machine_check())
     out.mkdir(parents=True, exist_ok=True)
     (out / "pipeline.json").write_text(json.dumps(figures, indent=2))
     if figures["methods"]:
@@ -514,6 +513,5 @@ def summary(figures: Dict[str, object]) -> str:
         lines.append(f"  odometry {name}: {o['ms_median']:.1f} ms per scan{err}")
     cal = figures.get("calibration_ms") or {}
     if "start" in cal and "end" in cal:
-        lines.append(f"  machine check: a fixed numpy workload took {cal['start']:.1f} ms before the methods and "
-                     f"{cal['end']:.1f} ms after (the geometric suite's; runs compare fairly when these agree)")
+        lines.append(check_line(cal, "methods"))
     return "\n".join(lines)

@@ -428,11 +428,9 @@ def _build_strided(keys: Tensor, layout: KeyLayout, kernel_size: int, stride: in
 # Compute: gather - GEMM - scatter with a hand-written backward
 # ---------------------------------------------------------------------------------------
 CHUNK_ROWS = 16384
-"""Pairs per gather/GEMM/scatter step: keeps temporaries cache- and allocator-friendly.
-
-Measured on 2 cores (110k voxels, 32 -> 32): one gather over all ~580k pairs + one
-``index_add_`` takes ~450 ms (page faults on the ~75 MB temporaries, cache misses);
-per-offset steps of <= 16k pairs take ~35 ms for the same result (4k..32k: within noise)."""
+"""Pairs per gather/GEMM/scatter step: keeps temporaries cache- and allocator-friendly (one step
+over all the pairs of a layer faults in temporaries of tens of MB and misses the caches; the
+figures are in docs/performance.md, "Backbones")."""
 
 
 DENSE_MAX_WIDTH = 160
