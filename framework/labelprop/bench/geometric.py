@@ -188,7 +188,7 @@ def calibration_ms(repeats: int = 5, seed: int = 0, threads: int = 1) -> float:
 
 SECOND_CORE_BUSY = 1.5
 """Both-cores check over the one-core one above which the summary says the second core was taken:
-on the idle 2-core machine the ratio reads 1.0-1.3 (memory bandwidth is shared), with the other
+on the 2-core machine with nothing else running the ratio read 1.0-1.4 (memory bandwidth is shared), with the other
 core fully taken it would read ~2."""
 
 
