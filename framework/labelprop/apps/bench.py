@@ -17,9 +17,9 @@ from typing import Any, Dict
 from omegaconf import DictConfig, OmegaConf
 
 from labelprop.apps.common import run_app, run_dir
-from labelprop.io.atomic import write_json
 from labelprop.apps.preflight import AppSpec
 from labelprop.errors import ConfigError
+from labelprop.io.atomic import write_json
 from labelprop.registry import Registry
 
 log = logging.getLogger("labelprop.bench")

@@ -9,8 +9,8 @@ from omegaconf import DictConfig
 
 from labelprop.apps.build import build_dataset, build_evaluation, build_pipeline
 from labelprop.apps.common import run_app, run_dir
-from labelprop.io.atomic import write_json
 from labelprop.apps.preflight import AppSpec
+from labelprop.io.atomic import write_json
 from labelprop.metrics import format_table
 from labelprop.registry import Registry
 from labelprop.runner import OutputOptions, run_sequences

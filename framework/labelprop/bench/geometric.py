@@ -149,16 +149,21 @@ def reference_propagator(prop: RadiusVotePropagator) -> RadiusVoteReference:
     return ref
 
 
-def calibration_ms(repeats: int = 5, seed: int = 0, threads: int = 1) -> float:
-    """Median ms of a fixed numpy workload like the stages' passes (random gathers, a sort, a sorted
-    search, elementwise passes over 1M elements). Shared CPUs drift in speed within minutes, so the
-    bench times it before and after the frames: two runs compare fairly only when it agrees.
+SECOND_CORE_BUSY = 1.5
+"""Both-cores check over the one-core one above which the summary says the second core was taken:
+on the 2-core machine with nothing else running the ratio read 1.0-1.4 (memory bandwidth is
+shared), with the other core fully taken it would read ~2."""
 
-    With ``threads > 1`` that many threads run it at once (numpy leaves the GIL in these passes) and
-    the slowest thread's median is returned: close to the one-thread figure when the machine gives
-    the bench that many cores, up to ``threads`` times it when other work holds them (a second core
-    taken elsewhere halves what the propagator's two processes and the pipeline's two threads get,
-    which the one-thread figure cannot show)."""
+
+def machine_check(repeats: int = 5, seed: int = 0) -> Dict[str, float]:
+    """``{"one_core": ms, "both_cores": ms}``: median ms of a fixed numpy workload like the stages'
+    passes (random gathers, a sort, a sorted search, elementwise passes over 1M elements), on one
+    thread, then on two threads at once (numpy leaves the GIL in these passes; the slower thread's
+    median). Shared CPUs drift in speed within minutes, so the bench times it before and after the
+    frames: two runs compare fairly only when it agrees. The two-thread figure stays close to the
+    one-thread one when the machine gives the bench both cores and reaches up to twice it when other
+    work holds one (which halves what the propagator's two processes and the pipeline's two threads
+    get, and which the one-thread figure cannot show)."""
     rng = np.random.default_rng(seed)
     n = 1 << 20
     keys = np.sort(rng.integers(0, 1 << 40, n))
@@ -166,8 +171,8 @@ def calibration_ms(repeats: int = 5, seed: int = 0, threads: int = 1) -> float:
     perm = rng.permutation(n)
     x = rng.random(n, dtype=np.float32)
 
-    def laps() -> List[float]:
-        out = []
+    def median_ms() -> float:
+        laps = []
         for _ in range(max(1, int(repeats))):
             t0 = time.perf_counter()
             y = np.take(x, perm)
@@ -176,33 +181,20 @@ def calibration_ms(repeats: int = 5, seed: int = 0, threads: int = 1) -> float:
             y *= y
             np.exp(-y, out=y)
             np.flatnonzero(y > 0.5)
-            out.append(time.perf_counter() - t0)
-        return out
+            laps.append(time.perf_counter() - t0)
+        return _median_ms(laps)
 
-    if threads <= 1:
-        return _median_ms(laps())
-    with ThreadPoolExecutor(max_workers=threads) as pool:  # reads only the arrays above
-        runs = [job.result() for job in [pool.submit(laps) for _ in range(threads)]]
-    return max(_median_ms(r) for r in runs)
-
-
-SECOND_CORE_BUSY = 1.5
-"""Both-cores check over the one-core one above which the summary says the second core was taken:
-on the 2-core machine with nothing else running the ratio read 1.0-1.4 (memory bandwidth is shared), with the other
-core fully taken it would read ~2."""
-
-
-def machine_check(seed: int = 0) -> Dict[str, float]:
-    """``{"one_core": ms, "both_cores": ms}``: :func:`calibration_ms` on one thread, then on two at once."""
-    return {"one_core": calibration_ms(seed=seed), "both_cores": calibration_ms(seed=seed, threads=2)}
+    one_core = median_ms()
+    with ThreadPoolExecutor(max_workers=2) as pool:  # both threads only read the arrays above
+        both_cores = max(job.result() for job in [pool.submit(median_ms) for _ in range(2)])
+    return {"one_core": one_core, "both_cores": both_cores}
 
 
 def check_line(cal: Dict[str, float], what: str) -> str:
     """The summary's machine-check line for ``calibration_ms`` figures (``start``, ``end`` and, when
     timed, ``both_cores_start``, ``both_cores_end``), ``what``: what ran in between."""
     line = (f"  machine check: a fixed numpy workload took {cal['start']:.1f} ms before the {what} and "
-            f"{cal['end']:.1f} ms after")
-    line += " (runs compare fairly when these agree)"
+            f"{cal['end']:.1f} ms after (runs compare fairly when these agree)")
     if "both_cores_start" in cal and "both_cores_end" in cal:
         ratio = max(cal["both_cores_start"] / cal["start"], cal["both_cores_end"] / cal["end"])
         verdict = ("the second core was busy elsewhere: the run had less than two cores" if ratio > SECOND_CORE_BUSY
