@@ -18,17 +18,22 @@ def module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def imported_modules(path: Path, known: Set[str]) -> Set[str]:
+def imported_modules(path: Path, known: Set[str], package: str = "") -> Set[str]:
     """The package's modules that ``path`` imports anywhere in its code (``from a.b import c`` names
-    the module ``a.b.c`` when that is one, else ``a.b``); a package's ``__init__`` is left out as a
+    the module ``a.b.c`` when that is one, else ``a.b``; a relative import is resolved against
+    ``package``, the dotted package ``path`` lies in); a package's ``__init__`` is left out as a
     target, as it only hands names on."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     found: Set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names = [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names = [f"{node.module}.{alias.name}" for alias in node.names] + [node.module]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # from . import x / from ..y import z
+                parent = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(parent + ([base] if base else []))
+            names = [f"{base}.{alias.name}" for alias in node.names] + [base]
         else:
             continue
         for name in names:
@@ -41,7 +46,7 @@ def imported_modules(path: Path, known: Set[str]) -> Set[str]:
 def import_graph() -> Dict[str, Set[str]]:
     files = {module_name(p): p for p in PACKAGE_DIR.rglob("*.py")}
     modules = {name for name, p in files.items() if p.name != "__init__.py"}
-    return {name: imported_modules(files[name], modules) - {name} for name in sorted(modules)}
+    return {name: imported_modules(files[name], modules, name.rpartition(".")[0]) - {name} for name in sorted(modules)}
 
 
 def cycle_in(graph: Dict[str, Set[str]]) -> List[str]:
@@ -88,3 +93,6 @@ def test_the_loop_finder_finds_a_loop_through_a_function_level_import(tmp_path):
     graph = {"labelprop.a": imported_modules(a, known), "labelprop.b": imported_modules(b, known)}
     assert cycle_in(graph) == ["labelprop.a", "labelprop.b", "labelprop.a"]
     assert cycle_in({"labelprop.a": {"labelprop.b"}, "labelprop.b": set()}) == []
+    c = tmp_path / "c.py"
+    c.write_text("from . import a\nfrom .b import x\n")  # relative imports count too
+    assert imported_modules(c, known, package="labelprop") == known
